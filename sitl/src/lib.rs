@@ -1,0 +1,1 @@
+//! The bundled SITL stand-in fleet (SPEC section 4).
