@@ -3,7 +3,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use std::io::Write as _;
+
+use anyhow::Context as _;
 use clap::{Parser, Subcommand};
+use formationd::config::Config;
+use formationd::field::Dispersion;
+use formationd::simulate::{self, SimOptions};
 
 /// MAVLink offboard guidance daemon that flies multirotors in formation.
 #[derive(Parser, Debug)]
@@ -54,11 +60,35 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Check { config } => {
-            let _ = config;
+            let config = Config::load(&config)?;
+            print!("{}", formationd::check::describe(&config));
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { config, out, dispersion } => {
-            let _ = (config, out, dispersion);
+        Command::Simulate {
+            config,
+            out,
+            dispersion,
+        } => {
+            let config = Config::load(&config)?;
+            let opts = SimOptions {
+                dispersion: dispersion.map(|d| match d.as_str() {
+                    "thesis" => Dispersion::Thesis,
+                    _ => Dispersion::Surface,
+                }),
+            };
+            let summary = match out {
+                Some(path) => {
+                    let file = std::fs::File::create(&path)
+                        .with_context(|| format!("creating {}", path.display()))?;
+                    let mut w = std::io::BufWriter::new(file);
+                    let s = simulate::run(&config, &opts, Some(&mut w), |_, _| {})?;
+                    w.flush()
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    s
+                }
+                None => simulate::run(&config, &opts, None, |_, _| {})?,
+            };
+            print!("{}", summary.render());
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -1,0 +1,1121 @@
+//! TOML configuration -> a typed, validated [`Config`].
+//!
+//! Parsing is strict (`deny_unknown_fields`) and every value is range-checked
+//! before anything runs. Errors name the file, the key, the value and the
+//! reason (`config/demo.toml: formation.dr_in = -2: must be > 0`); syntax
+//! and type errors carry the line and column from the TOML parser.
+//!
+//! Units: metres, seconds, m/s. Positions are written `{ n, e, alt }` with
+//! `alt` up-positive metres above the fleet origin (SPEC section 0); they are
+//! turned into fleet-frame NED (`down = -alt`) here and nowhere else.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::field::{Axis, Dispersion, Shape, Vec3};
+
+/// Default `gain`, m/s per unit of field (the thesis' 1).
+pub const DEFAULT_GAIN: f64 = 1.0;
+/// Default `gamma` and `lambda` (a sphere).
+pub const DEFAULT_RATIO: f64 = 1.0;
+/// Default dispersion mode for flying.
+pub const DEFAULT_DISPERSION: Dispersion = Dispersion::Surface;
+/// Default simulation step, seconds.
+pub const DEFAULT_DT: f64 = 1.0;
+/// Default number of simulation steps.
+pub const DEFAULT_STEPS: u64 = 10_000;
+/// Default random seed.
+pub const DEFAULT_SEED: u64 = 1;
+/// Most agents a simulation may hold (ids are u32; this keeps memory sane).
+pub const MAX_SIM_AGENTS: usize = 100_000;
+
+/// What went wrong loading a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML, or a value has the wrong type or an
+    /// unknown key (the message carries line and column).
+    #[error("{file}: {message}")]
+    Syntax {
+        /// The file.
+        file: PathBuf,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// One or more values are out of range or inconsistent.
+    #[error("{}", format_problems(file, problems))]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// Every problem found, in file order.
+        problems: Vec<Problem>,
+    },
+}
+
+/// One invalid value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// The dotted key, e.g. `formation.dr_in`.
+    pub key: String,
+    /// The value as written (or derived), for the message.
+    pub value: String,
+    /// Why it is refused.
+    pub reason: String,
+}
+
+fn format_problems(file: &Path, problems: &[Problem]) -> String {
+    problems
+        .iter()
+        .map(|p| format!("{}: {} = {}: {}", file.display(), p.key, p.value, p.reason))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} = {}: {}", self.key, self.value, self.reason)
+    }
+}
+
+/// A position as people write it: north, east metres and `alt` up-positive
+/// metres above the fleet origin.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Position {
+    /// North, metres.
+    pub n: f64,
+    /// East, metres.
+    pub e: f64,
+    /// Altitude above the fleet origin, metres, up-positive.
+    pub alt: f64,
+}
+
+impl Position {
+    /// The fleet-frame NED vector (`down = -alt`).
+    pub fn ned(&self) -> Vec3 {
+        Vec3::new(self.n, self.e, -self.alt)
+    }
+
+    fn is_finite(&self) -> bool {
+        self.n.is_finite() && self.e.is_finite() && self.alt.is_finite()
+    }
+}
+
+impl fmt::Display for Position {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{{ n = {}, e = {}, alt = {} }}", self.n, self.e, self.alt)
+    }
+}
+
+/// `r_spacing`: a number of metres, or `"auto"` (SPEC 1.5).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Spacing {
+    /// A fixed dispersion radius, metres.
+    Fixed(f64),
+    /// `sqrt(A / N)` for the current team size, floored at `1.5 dr_avoid`.
+    Auto,
+}
+
+impl fmt::Display for Spacing {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Spacing::Fixed(v) => write!(f, "{v}"),
+            Spacing::Auto => write!(f, "\"auto\""),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Spacing {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Spacing;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a number of metres or \"auto\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Spacing, E> {
+                Ok(Spacing::Fixed(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Spacing, E> {
+                Ok(Spacing::Fixed(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Spacing, E> {
+                Ok(Spacing::Fixed(v as f64))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Spacing, E> {
+                if v == "auto" {
+                    Ok(Spacing::Auto)
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Str(v), &self))
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// The formation parameters of SPEC section 1 (thesis names).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Formation {
+    /// The band: r_star, gamma, lambda, dr_in, dr_out.
+    pub shape: Shape,
+    /// Collision radius, metres.
+    pub dr_avoid: f64,
+    /// Dispersion radius.
+    pub r_spacing: Spacing,
+    /// m/s per unit of field.
+    pub gain: f64,
+    /// Speed cap, m/s.
+    pub v_max: f64,
+    /// Dispersion mode.
+    pub dispersion: Dispersion,
+    /// Collision part first (SPEC 7); `None` = the command's default (on
+    /// when flying, off in `simulate`).
+    pub avoid_priority: Option<bool>,
+}
+
+impl Formation {
+    /// `r_spacing` for a team of `n`, with the auto floor applied; the bool
+    /// says whether the floor was hit (the caller warns).
+    pub fn spacing_for(&self, n: usize) -> (f64, bool) {
+        match self.r_spacing {
+            Spacing::Fixed(v) => (v, false),
+            Spacing::Auto => {
+                let raw = self.shape.auto_spacing(n);
+                let floor = Shape::auto_spacing_floor(self.dr_avoid);
+                if raw < floor {
+                    (floor, true)
+                } else {
+                    (raw, false)
+                }
+            }
+        }
+    }
+
+    /// The largest distance at which another agent or obstacle can act.
+    pub fn capacity(&self) -> f64 {
+        self.shape.capacity(self.dr_avoid)
+    }
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFormation {
+    r_star: Option<f64>,
+    gamma: Option<f64>,
+    lambda: Option<f64>,
+    dr_in: Option<f64>,
+    dr_out: Option<f64>,
+    dr_avoid: Option<f64>,
+    r_spacing: Option<Spacing>,
+    gain: Option<f64>,
+    v_max: Option<f64>,
+    dispersion: Option<Dispersion>,
+    avoid_priority: Option<bool>,
+}
+
+impl RawFormation {
+    /// Overlay `patch` on `self` (for a `set` event).
+    fn patched(&self, patch: &RawFormation) -> RawFormation {
+        RawFormation {
+            r_star: patch.r_star.or(self.r_star),
+            gamma: patch.gamma.or(self.gamma),
+            lambda: patch.lambda.or(self.lambda),
+            dr_in: patch.dr_in.or(self.dr_in),
+            dr_out: patch.dr_out.or(self.dr_out),
+            dr_avoid: patch.dr_avoid.or(self.dr_avoid),
+            r_spacing: patch.r_spacing.or(self.r_spacing),
+            gain: patch.gain.or(self.gain),
+            v_max: patch.v_max.or(self.v_max),
+            dispersion: patch.dispersion.or(self.dispersion),
+            avoid_priority: patch.avoid_priority.or(self.avoid_priority),
+        }
+    }
+}
+
+/// When the centre starts along its waypoints (SPEC 1.7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WaypointStart {
+    /// At the start of the run (t = 0 of a simulation).
+    Immediately,
+    /// When the formation has first formed (single process only).
+    WhenFormed,
+    /// At a UTC instant, seconds since the UNIX epoch.
+    At(f64),
+}
+
+/// Where the formation centre is (SPEC 1.7).
+#[derive(Debug, Clone, PartialEq)]
+pub enum CentreMotion {
+    /// Fixed at a point (fleet frame, NED).
+    Static(Vec3),
+    /// Along waypoints (fleet frame, NED) at a speed (m/s).
+    Waypoints {
+        /// The points; the centre starts at the first.
+        points: Vec<Vec3>,
+        /// Speed along the path, m/s.
+        speed: f64,
+        /// Go back to the first point after the last, and again.
+        looped: bool,
+        /// When the motion begins.
+        start: WaypointStart,
+    },
+    /// On a target vehicle (its GLOBAL_POSITION_INT), plus an offset.
+    Follow {
+        /// The target's MAVLink system id.
+        sysid: u8,
+        /// Offset from the target (fleet frame, NED metres).
+        offset: Vec3,
+    },
+}
+
+/// The centre block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CentreConfig {
+    /// How it moves.
+    pub motion: CentreMotion,
+    /// Add the centre's velocity to every command.
+    pub feedforward: bool,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum RawStart {
+    Word(String),
+    At(toml::value::Datetime),
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFollow {
+    sysid: i64,
+    offset: Option<Position>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCentre {
+    position: Option<Position>,
+    waypoints: Option<Vec<Position>>,
+    speed: Option<f64>,
+    #[serde(rename = "loop")]
+    looped: Option<bool>,
+    start: Option<RawStart>,
+    follow: Option<RawFollow>,
+    feedforward: Option<bool>,
+}
+
+/// Where the simulated agents start.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InitialPositions {
+    /// Uniformly at random in a box of `+- half_width` around the centre.
+    RandomBox {
+        /// How many agents.
+        agents: usize,
+        /// Half-width of the box, metres.
+        half_width: f64,
+    },
+    /// Exactly these (fleet frame, NED); ids 1, 2, ... in order.
+    Explicit(Vec<Vec3>),
+}
+
+/// Something that happens at a step of a simulation.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EventAction {
+    /// A new agent (next free id) at a position, or at random in the start box.
+    Add(Option<Vec3>),
+    /// The agent with this id leaves.
+    Remove(u32),
+    /// Formation parameters change to these (already validated).
+    Set(Formation),
+}
+
+/// An event and its step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimEvent {
+    /// The step at whose start it happens.
+    pub step: u64,
+    /// What happens.
+    pub action: EventAction,
+}
+
+/// The `[simulate]` block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulateConfig {
+    /// Time step, seconds.
+    pub dt: f64,
+    /// Number of steps.
+    pub steps: u64,
+    /// Seed of the random start positions.
+    pub seed: u64,
+    /// Start positions.
+    pub initial: InitialPositions,
+    /// The axis held at the centre's value (planar run).
+    pub planar: Option<Axis>,
+    /// Events, in step order.
+    pub events: Vec<SimEvent>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(untagged)]
+enum RawAdd {
+    Word(String),
+    At(Position),
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEvent {
+    step: i64,
+    add: Option<RawAdd>,
+    remove: Option<i64>,
+    set: Option<RawFormation>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSimulate {
+    dt: Option<f64>,
+    steps: Option<i64>,
+    seed: Option<i64>,
+    agents: Option<i64>,
+    #[serde(rename = "box")]
+    half_width: Option<f64>,
+    positions: Option<Vec<Position>>,
+    planar: Option<Axis>,
+    #[serde(default)]
+    events: Vec<RawEvent>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    formation: RawFormation,
+    centre: Option<RawCentre>,
+    simulate: Option<RawSimulate>,
+}
+
+/// A loaded, validated configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    /// Where it came from (for messages).
+    pub source: PathBuf,
+    /// The formation parameters.
+    pub formation: Formation,
+    /// The centre.
+    pub centre: CentreConfig,
+    /// The offline run, if the file has one.
+    pub simulate: Option<SimulateConfig>,
+}
+
+impl Config {
+    /// Read and validate a configuration file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Config::parse(&text, path)
+    }
+
+    /// Validate configuration text; `source` names it in messages.
+    pub fn parse(text: &str, source: &Path) -> Result<Config, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Syntax {
+            file: source.to_path_buf(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        let mut v = Validator::default();
+        let formation = v.formation("formation", &raw.formation);
+        let centre = v.centre(raw.centre.as_ref());
+        let simulate = raw
+            .simulate
+            .as_ref()
+            .map(|s| v.simulate(s, &raw.formation, formation.as_ref()));
+        if let (Some(f), Some(Some(sim))) = (formation.as_ref(), simulate.as_ref()) {
+            v.team_checks(f, sim);
+        }
+        if !v.problems.is_empty() {
+            return Err(ConfigError::Invalid {
+                file: source.to_path_buf(),
+                problems: v.problems,
+            });
+        }
+        // Without problems every part is present.
+        match (formation, centre, simulate) {
+            (Some(formation), Some(centre), simulate) => Ok(Config {
+                source: source.to_path_buf(),
+                formation,
+                centre,
+                simulate: simulate.flatten(),
+            }),
+            _ => Err(ConfigError::Invalid {
+                file: source.to_path_buf(),
+                problems: vec![Problem {
+                    key: "formation".into(),
+                    value: "?".into(),
+                    reason: "incomplete".into(),
+                }],
+            }),
+        }
+    }
+}
+
+#[derive(Default)]
+struct Validator {
+    problems: Vec<Problem>,
+}
+
+impl Validator {
+    fn bad(&mut self, key: &str, value: impl fmt::Display, reason: impl Into<String>) {
+        self.problems.push(Problem {
+            key: key.to_string(),
+            value: value.to_string(),
+            reason: reason.into(),
+        });
+    }
+
+    fn required(&mut self, prefix: &str, name: &str, v: Option<f64>) -> Option<f64> {
+        if v.is_none() {
+            self.bad(&format!("{prefix}.{name}"), "(missing)", "is required");
+        }
+        v
+    }
+
+    /// Check `v > 0` and finite.
+    fn positive(&mut self, key: &str, v: f64) -> bool {
+        if !v.is_finite() || v <= 0.0 {
+            self.bad(key, v, "must be a finite number > 0");
+            false
+        } else {
+            true
+        }
+    }
+
+    fn formation(&mut self, prefix: &str, raw: &RawFormation) -> Option<Formation> {
+        let before = self.problems.len();
+        let r_star = self.required(prefix, "r_star", raw.r_star);
+        let dr_in = self.required(prefix, "dr_in", raw.dr_in);
+        let dr_out = self.required(prefix, "dr_out", raw.dr_out);
+        let dr_avoid = self.required(prefix, "dr_avoid", raw.dr_avoid);
+        let v_max = self.required(prefix, "v_max", raw.v_max);
+        if raw.r_spacing.is_none() {
+            self.bad(
+                &format!("{prefix}.r_spacing"),
+                "(missing)",
+                "is required (metres, or \"auto\")",
+            );
+        }
+        let gamma = raw.gamma.unwrap_or(DEFAULT_RATIO);
+        let lambda = raw.lambda.unwrap_or(DEFAULT_RATIO);
+        let gain = raw.gain.unwrap_or(DEFAULT_GAIN);
+        let k = |n: &str| format!("{prefix}.{n}");
+        if let Some(r) = r_star {
+            self.positive(&k("r_star"), r);
+        }
+        if let Some(x) = dr_in {
+            if self.positive(&k("dr_in"), x) {
+                if let Some(r) = r_star {
+                    if x >= r {
+                        self.bad(&k("dr_in"), x, format!("must be < r_star ({r})"));
+                    }
+                }
+            }
+        }
+        if let Some(x) = dr_out {
+            self.positive(&k("dr_out"), x);
+        }
+        self.positive(&k("gamma"), gamma);
+        self.positive(&k("lambda"), lambda);
+        if let Some(x) = dr_avoid {
+            self.positive(&k("dr_avoid"), x);
+        }
+        self.positive(&k("gain"), gain);
+        if let Some(x) = v_max {
+            self.positive(&k("v_max"), x);
+        }
+        if let (Some(Spacing::Fixed(s)), Some(a)) = (raw.r_spacing, dr_avoid) {
+            if !s.is_finite() || s <= a {
+                self.bad(
+                    &k("r_spacing"),
+                    s,
+                    format!("must be > dr_avoid ({a}), or \"auto\""),
+                );
+            }
+        }
+        if self.problems.len() > before {
+            return None;
+        }
+        Some(Formation {
+            shape: Shape {
+                r_star: r_star?,
+                gamma,
+                lambda,
+                dr_in: dr_in?,
+                dr_out: dr_out?,
+            },
+            dr_avoid: dr_avoid?,
+            r_spacing: raw.r_spacing?,
+            gain,
+            v_max: v_max?,
+            dispersion: raw.dispersion.unwrap_or(DEFAULT_DISPERSION),
+            avoid_priority: raw.avoid_priority,
+        })
+    }
+
+    fn position(&mut self, key: &str, p: &Position) -> Option<Vec3> {
+        if p.is_finite() {
+            Some(p.ned())
+        } else {
+            self.bad(key, p, "every coordinate must be finite");
+            None
+        }
+    }
+
+    fn centre(&mut self, raw: Option<&RawCentre>) -> Option<CentreConfig> {
+        let default = RawCentre::default();
+        let raw = raw.unwrap_or(&default);
+        let before = self.problems.len();
+        let given = [
+            raw.position.is_some(),
+            raw.waypoints.is_some(),
+            raw.follow.is_some(),
+        ]
+        .iter()
+        .filter(|x| **x)
+        .count();
+        if given > 1 {
+            self.bad(
+                "centre",
+                "{ .. }",
+                "give one of position, waypoints or follow, not several",
+            );
+            return None;
+        }
+        let waypoint_only = [
+            ("centre.speed", raw.speed.is_some()),
+            ("centre.loop", raw.looped.is_some()),
+            ("centre.start", raw.start.is_some()),
+        ];
+        if raw.waypoints.is_none() {
+            for (key, present) in waypoint_only {
+                if present {
+                    self.bad(key, "(set)", "only applies with centre.waypoints");
+                }
+            }
+        }
+        let motion = if let Some(points) = &raw.waypoints {
+            let pts: Vec<Vec3> = points
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| self.position(&format!("centre.waypoints[{i}]"), p))
+                .collect();
+            if points.len() < 2 {
+                self.bad(
+                    "centre.waypoints",
+                    format!("({} points)", points.len()),
+                    "needs at least 2 points",
+                );
+            }
+            let speed = match raw.speed {
+                Some(s) => {
+                    self.positive("centre.speed", s);
+                    s
+                }
+                None => {
+                    self.bad("centre.speed", "(missing)", "is required with waypoints (m/s)");
+                    0.0
+                }
+            };
+            let start = match &raw.start {
+                None => WaypointStart::Immediately,
+                Some(RawStart::Word(w)) if w == "formed" => WaypointStart::WhenFormed,
+                Some(RawStart::Word(w)) if w == "immediately" => WaypointStart::Immediately,
+                Some(RawStart::Word(w)) => {
+                    self.bad(
+                        "centre.start",
+                        format!("{w:?}"),
+                        "must be \"immediately\", \"formed\" or a UTC date-time like 2026-06-01T10:00:00Z",
+                    );
+                    WaypointStart::Immediately
+                }
+                Some(RawStart::At(dt)) => match datetime_to_unix(dt) {
+                    Some(t) => WaypointStart::At(t),
+                    None => {
+                        self.bad(
+                            "centre.start",
+                            dt,
+                            "must be a full date-time with an offset, like 2026-06-01T10:00:00Z",
+                        );
+                        WaypointStart::Immediately
+                    }
+                },
+            };
+            CentreMotion::Waypoints {
+                points: pts,
+                speed,
+                looped: raw.looped.unwrap_or(false),
+                start,
+            }
+        } else if let Some(f) = &raw.follow {
+            if !(1..=255).contains(&f.sysid) {
+                self.bad("centre.follow.sysid", f.sysid, "must be a MAVLink system id, 1..255");
+            }
+            let offset = match &f.offset {
+                Some(p) => self.position("centre.follow.offset", p).unwrap_or_default(),
+                None => Vec3::zeros(),
+            };
+            CentreMotion::Follow {
+                sysid: u8::try_from(f.sysid).unwrap_or(1),
+                offset,
+            }
+        } else {
+            let p = match &raw.position {
+                Some(p) => self.position("centre.position", p).unwrap_or_default(),
+                None => Vec3::zeros(),
+            };
+            CentreMotion::Static(p)
+        };
+        if self.problems.len() > before {
+            return None;
+        }
+        Some(CentreConfig {
+            motion,
+            feedforward: raw.feedforward.unwrap_or(false),
+        })
+    }
+
+    fn simulate(
+        &mut self,
+        raw: &RawSimulate,
+        raw_formation: &RawFormation,
+        formation: Option<&Formation>,
+    ) -> Option<SimulateConfig> {
+        let before = self.problems.len();
+        let dt = raw.dt.unwrap_or(DEFAULT_DT);
+        self.positive("simulate.dt", dt);
+        let steps = raw.steps.unwrap_or(DEFAULT_STEPS as i64);
+        if steps < 1 {
+            self.bad("simulate.steps", steps, "must be >= 1");
+        }
+        let seed = raw.seed.unwrap_or(DEFAULT_SEED as i64);
+        if seed < 0 {
+            self.bad("simulate.seed", seed, "must be >= 0");
+        }
+        let initial = match (&raw.positions, raw.agents, raw.half_width) {
+            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+                self.bad(
+                    "simulate.positions",
+                    "[..]",
+                    "give either positions, or agents (and box), not both",
+                );
+                None
+            }
+            (Some(ps), None, None) => {
+                if ps.is_empty() {
+                    self.bad("simulate.positions", "[]", "needs at least one position");
+                }
+                let v: Vec<Vec3> = ps
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, p)| self.position(&format!("simulate.positions[{i}]"), p))
+                    .collect();
+                Some(InitialPositions::Explicit(v))
+            }
+            (None, agents, half) => {
+                let agents = match agents {
+                    Some(n) if n >= 1 && (n as usize) <= MAX_SIM_AGENTS => n as usize,
+                    Some(n) => {
+                        self.bad(
+                            "simulate.agents",
+                            n,
+                            format!("must be between 1 and {MAX_SIM_AGENTS}"),
+                        );
+                        1
+                    }
+                    None => {
+                        self.bad(
+                            "simulate.agents",
+                            "(missing)",
+                            "is required unless simulate.positions is given",
+                        );
+                        1
+                    }
+                };
+                let half_width = match half {
+                    Some(h) => {
+                        self.positive("simulate.box", h);
+                        h
+                    }
+                    None => 2.0 * formation.map(|f| f.shape.r_star).unwrap_or(1.0),
+                };
+                Some(InitialPositions::RandomBox { agents, half_width })
+            }
+        };
+        let mut events = Vec::new();
+        let mut current = raw_formation.clone();
+        let mut order: Vec<(usize, &RawEvent)> = raw.events.iter().enumerate().collect();
+        order.sort_by_key(|(i, e)| (e.step, *i));
+        for (i, e) in order {
+            let key = format!("simulate.events[{i}]");
+            if e.step < 0 || e.step >= steps {
+                self.bad(
+                    &format!("{key}.step"),
+                    e.step,
+                    format!("must be within the run, 0..{steps}"),
+                );
+            }
+            let n_actions =
+                e.add.is_some() as usize + e.remove.is_some() as usize + e.set.is_some() as usize;
+            if n_actions != 1 {
+                self.bad(&key, "{ .. }", "give exactly one of add, remove or set");
+                continue;
+            }
+            let step = e.step.max(0) as u64;
+            if let Some(add) = &e.add {
+                let at = match add {
+                    RawAdd::Word(w) if w == "random" => None,
+                    RawAdd::Word(w) => {
+                        self.bad(
+                            &format!("{key}.add"),
+                            format!("{w:?}"),
+                            "must be \"random\" or a position { n, e, alt }",
+                        );
+                        None
+                    }
+                    RawAdd::At(p) => self.position(&format!("{key}.add"), p),
+                };
+                events.push(SimEvent {
+                    step,
+                    action: EventAction::Add(at),
+                });
+            } else if let Some(id) = e.remove {
+                if id < 1 || id > u32::MAX as i64 {
+                    self.bad(&format!("{key}.remove"), id, "must be an agent id >= 1");
+                }
+                events.push(SimEvent {
+                    step,
+                    action: EventAction::Remove(id.clamp(1, u32::MAX as i64) as u32),
+                });
+            } else if let Some(patch) = &e.set {
+                current = current.patched(patch);
+                if let Some(f) = self.formation(&format!("{key}.set"), &current) {
+                    events.push(SimEvent {
+                        step,
+                        action: EventAction::Set(f),
+                    });
+                }
+            }
+        }
+        if self.problems.len() > before {
+            return None;
+        }
+        Some(SimulateConfig {
+            dt,
+            steps: steps as u64,
+            seed: seed as u64,
+            initial: initial?,
+            planar: raw.planar,
+            events,
+        })
+    }
+
+    /// Team size against capacity and the auto spacing floor, for every
+    /// team size the run goes through.
+    fn team_checks(&mut self, formation: &Formation, sim: &SimulateConfig) {
+        let mut n = match &sim.initial {
+            InitialPositions::RandomBox { agents, .. } => *agents,
+            InitialPositions::Explicit(v) => v.len(),
+        };
+        let mut ids: Vec<u32> = (1..=n as u32).collect();
+        let mut f = *formation;
+        let mut key = "formation".to_string();
+        self.team_fits(&key, &f, n, sim.planar);
+        for (i, e) in sim.events.iter().enumerate() {
+            match &e.action {
+                EventAction::Add(_) => {
+                    let next = ids.last().copied().unwrap_or(0) + 1;
+                    ids.push(next);
+                    n += 1;
+                }
+                EventAction::Remove(id) => {
+                    if let Some(pos) = ids.iter().position(|x| x == id) {
+                        ids.remove(pos);
+                        n -= 1;
+                    } else {
+                        self.bad(
+                            &format!("simulate.events[{i}].remove"),
+                            id,
+                            format!("no agent with that id at step {}", e.step),
+                        );
+                    }
+                }
+                EventAction::Set(nf) => {
+                    f = *nf;
+                    key = format!("simulate.events[{i}].set");
+                }
+            }
+            self.team_fits(&key, &f, n, sim.planar);
+        }
+    }
+
+    fn team_fits(&mut self, key: &str, f: &Formation, n: usize, planar: Option<Axis>) {
+        let cap = f.capacity();
+        // A relative tolerance: N_max of a sphere is often a whole number
+        // that rounding may put a hair above or below.
+        if n as f64 >= cap * (1.0 - 1e-9) {
+            self.bad(
+                "simulate.agents",
+                n,
+                format!("a team of {n} is at or over the band's capacity N_max = {cap:.1} ({key})"),
+            );
+        }
+        if f.r_spacing == Spacing::Auto {
+            if let Some(axis) = planar {
+                self.bad(
+                    &format!("{key}.r_spacing"),
+                    "\"auto\"",
+                    format!(
+                        "a planar run (simulate.planar = \"{}\") has a band that is a curve; give r_spacing in metres",
+                        axis.name()
+                    ),
+                );
+                return;
+            }
+            let raw = f.shape.auto_spacing(n);
+            let floor = Shape::auto_spacing_floor(f.dr_avoid);
+            if raw < floor {
+                self.bad(
+                    &format!("{key}.r_spacing"),
+                    "\"auto\"",
+                    format!(
+                        "for a team of {n} it gives {raw:.2}, below its floor 1.5 dr_avoid = {floor:.2}"
+                    ),
+                );
+            }
+        }
+    }
+}
+
+/// Seconds since the UNIX epoch of a TOML offset date-time; `None` when it
+/// lacks a date, a time or an offset.
+fn datetime_to_unix(dt: &toml::value::Datetime) -> Option<f64> {
+    let date = dt.date?;
+    let time = dt.time?;
+    let offset_min = match dt.offset? {
+        toml::value::Offset::Z => 0i64,
+        toml::value::Offset::Custom { minutes } => minutes as i64,
+    };
+    let days = days_from_civil(date.year as i64, date.month as i64, date.day as i64);
+    let secs = days * 86_400 + time.hour as i64 * 3600 + time.minute as i64 * 60 + time.second as i64
+        - offset_min * 60;
+    Some(secs as f64 + time.nanosecond as f64 * 1e-9)
+}
+
+/// Days from 1970-01-01 to a proleptic Gregorian date (Howard Hinnant's algorithm).
+fn days_from_civil(y: i64, m: i64, d: i64) -> i64 {
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = if y >= 0 { y } else { y - 399 } / 400;
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    era * 146_097 + doe - 719_468
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = r#"
+[formation]
+r_star = 80
+dr_in = 5
+dr_out = 5
+dr_avoid = 5
+r_spacing = 95
+v_max = 2
+"#;
+
+    fn parse(extra: &str) -> Result<Config, ConfigError> {
+        Config::parse(&format!("{BASE}{extra}"), Path::new("test.toml"))
+    }
+
+    fn message(extra: &str) -> String {
+        parse(extra).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn minimal_config_gets_defaults() {
+        let c = parse("").unwrap();
+        assert_eq!(c.formation.shape.gamma, 1.0);
+        assert_eq!(c.formation.gain, DEFAULT_GAIN);
+        assert_eq!(c.formation.dispersion, Dispersion::Surface);
+        assert_eq!(c.centre.motion, CentreMotion::Static(Vec3::zeros()));
+        assert!(c.simulate.is_none());
+    }
+
+    #[test]
+    fn errors_name_file_key_value_and_reason() {
+        let text = BASE.replace("dr_in = 5", "dr_in = -2");
+        let e = Config::parse(&text, Path::new("config/demo.toml")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "config/demo.toml: formation.dr_in = -2: must be a finite number > 0"
+        );
+    }
+
+    #[test]
+    fn every_range_is_checked() {
+        let bad = [
+            ("r_star = 80", "r_star = 0", "formation.r_star = 0"),
+            ("dr_in = 5", "dr_in = 80", "formation.dr_in = 80: must be < r_star"),
+            ("dr_out = 5", "dr_out = 0", "formation.dr_out = 0"),
+            ("v_max = 2", "v_max = -1", "formation.v_max = -1"),
+            ("dr_avoid = 5", "dr_avoid = 0", "formation.dr_avoid = 0"),
+            ("r_spacing = 95", "r_spacing = 4", "formation.r_spacing = 4: must be > dr_avoid"),
+            ("v_max = 2", "v_max = 2\ngamma = 0", "formation.gamma = 0"),
+            ("v_max = 2", "v_max = 2\nlambda = -1", "formation.lambda = -1"),
+            ("v_max = 2", "v_max = 2\ngain = 0", "formation.gain = 0"),
+            ("v_max = 2", "v_max = nan", "formation.v_max = NaN"),
+        ];
+        for (from, to, expect) in bad {
+            let text = BASE.replace(from, to);
+            let e = Config::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+            assert!(e.contains(expect), "{to}: {e}");
+        }
+    }
+
+    #[test]
+    fn missing_keys_are_named() {
+        let text = BASE.replace("dr_avoid = 5\n", "");
+        let e = Config::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(e.contains("formation.dr_avoid = (missing): is required"), "{e}");
+    }
+
+    #[test]
+    fn unknown_keys_and_syntax_errors_give_line_and_column() {
+        let e = message("[centre]\npositon = { n = 0, e = 0, alt = 0 }\n");
+        assert!(e.starts_with("test.toml: "), "{e}");
+        assert!(e.contains("line 10"), "{e}");
+        assert!(e.contains("positon"), "{e}");
+        let e = message("[simulate\n");
+        assert!(e.contains("line 9"), "{e}");
+        let e = message("[centre]\nposition = { n = 0, e = 0, down = 5 }\n");
+        assert!(e.contains("down"), "{e}");
+    }
+
+    #[test]
+    fn r_spacing_accepts_auto_only_as_the_word() {
+        let c = Config::parse(
+            &BASE.replace("r_spacing = 95", "r_spacing = \"auto\""),
+            Path::new("t"),
+        )
+        .unwrap();
+        assert_eq!(c.formation.r_spacing, Spacing::Auto);
+        let e = Config::parse(&BASE.replace("r_spacing = 95", "r_spacing = \"wide\""), Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("\"auto\""), "{e}");
+    }
+
+    #[test]
+    fn positions_are_up_positive() {
+        let c = parse("[centre]\nposition = { n = 1, e = 2, alt = 30 }\n").unwrap();
+        assert_eq!(c.centre.motion, CentreMotion::Static(Vec3::new(1.0, 2.0, -30.0)));
+    }
+
+    #[test]
+    fn a_team_at_capacity_is_refused_naming_both_numbers() {
+        // Sphere r_star 80, dr_avoid 5: N_max = 4096 exactly.
+        let e = message("[simulate]\nagents = 4096\n");
+        assert!(e.contains("team of 4096"), "{e}");
+        assert!(e.contains("N_max = 4096.0"), "{e}");
+        assert!(parse("[simulate]\nagents = 4095\n").is_ok());
+    }
+
+    #[test]
+    fn auto_spacing_below_its_floor_is_refused() {
+        // A small sphere: sqrt(4 pi 100 / 30) = 6.47 < 1.5 * 5 (N_max = 64).
+        let text = r#"
+[formation]
+r_star = 10
+dr_in = 1
+dr_out = 1
+dr_avoid = 5
+r_spacing = "auto"
+v_max = 2
+[simulate]
+agents = 30
+"#;
+        let e = Config::parse(text, Path::new("t")).unwrap_err().to_string();
+        assert!(e.contains("below its floor 1.5 dr_avoid = 7.50"), "{e}");
+    }
+
+    #[test]
+    fn planar_runs_refuse_auto() {
+        let text = BASE.replace("r_spacing = 95", "r_spacing = \"auto\"");
+        let e = Config::parse(&format!("{text}[simulate]\nagents = 4\nplanar = \"down\"\n"), Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("planar"), "{e}");
+    }
+
+    #[test]
+    fn events_are_validated_and_ordered() {
+        let c = parse(
+            "[simulate]\nagents = 5\n[[simulate.events]]\nstep = 20\nremove = 5\n[[simulate.events]]\nstep = 10\nset = { r_spacing = 120 }\n",
+        )
+        .unwrap();
+        let sim = c.simulate.unwrap();
+        assert_eq!(sim.events[0].step, 10);
+        match &sim.events[0].action {
+            EventAction::Set(f) => assert_eq!(f.r_spacing, Spacing::Fixed(120.0)),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(sim.events[1].action, EventAction::Remove(5));
+        let e = message("[simulate]\nagents = 5\n[[simulate.events]]\nstep = 20\nremove = 6\n");
+        assert!(e.contains("simulate.events[0].remove = 6: no agent with that id"), "{e}");
+        let e = message("[simulate]\nagents = 5\nsteps = 100\n[[simulate.events]]\nstep = 200\nadd = \"random\"\n");
+        assert!(e.contains("simulate.events[0].step = 200"), "{e}");
+        let e = message("[simulate]\nagents = 5\n[[simulate.events]]\nstep = 2\nset = { r_spacing = 1 }\n");
+        assert!(e.contains("simulate.events[0].set.r_spacing = 1"), "{e}");
+    }
+
+    #[test]
+    fn waypoints_need_speed_and_two_points() {
+        let e = message("[centre]\nwaypoints = [{ n = 0, e = 0, alt = 0 }]\n");
+        assert!(e.contains("centre.waypoints"), "{e}");
+        assert!(e.contains("centre.speed = (missing)"), "{e}");
+        let c = parse(
+            "[centre]\nwaypoints = [{ n = 0, e = 0, alt = 0 }, { n = 10, e = 0, alt = 0 }]\nspeed = 0.5\nstart = 2026-06-01T10:00:00Z\nfeedforward = true\n",
+        )
+        .unwrap();
+        match c.centre.motion {
+            CentreMotion::Waypoints { start, speed, .. } => {
+                assert_eq!(speed, 0.5);
+                assert_eq!(start, WaypointStart::At(1_780_308_000.0));
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(c.centre.feedforward);
+        let e = message("[centre]\nspeed = 2\n");
+        assert!(e.contains("centre.speed = (set): only applies with centre.waypoints"), "{e}");
+    }
+
+    #[test]
+    fn civil_dates_convert() {
+        assert_eq!(days_from_civil(1970, 1, 1), 0);
+        assert_eq!(days_from_civil(2000, 3, 1), 11_017);
+        assert_eq!(days_from_civil(2015, 1, 1), 16_436);
+    }
+}
