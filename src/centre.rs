@@ -58,7 +58,7 @@ impl WaypointPath {
     pub fn sample(&self, elapsed: f64) -> (Vec3, Vec3) {
         let first = self.points.first().copied().unwrap_or_default();
         let total = self.length();
-        if !(elapsed > 0.0) || total <= 0.0 || !self.speed.is_finite() {
+        if elapsed.is_nan() || elapsed <= 0.0 || total <= 0.0 || !self.speed.is_finite() {
             return (first, Vec3::zeros());
         }
         let mut s = elapsed * self.speed;

@@ -6,6 +6,11 @@ use std::fmt::Write as _;
 use crate::config::{CentreMotion, Config, InitialPositions, Spacing, WaypointStart};
 use crate::field::Shape;
 
+/// Up-positive altitude of a NED vector, without a negative zero.
+fn alt(p: &crate::field::Vec3) -> f64 {
+    0.0 - p.z
+}
+
 /// The team size a configuration flies or simulates, if it says.
 pub fn team_size(config: &Config) -> Option<usize> {
     config.simulate.as_ref().map(|s| match &s.initial {
@@ -77,13 +82,19 @@ pub fn describe(config: &Config) -> String {
         f.dr_avoid,
         f.dispersion.name()
     );
-    let ff = if config.centre.feedforward { "on" } else { "off" };
+    let ff = if config.centre.feedforward {
+        "on"
+    } else {
+        "off"
+    };
     match &config.centre.motion {
         CentreMotion::Static(p) => {
             let _ = writeln!(
                 out,
                 "centre: static at n {:.3}, e {:.3}, alt {:.3} (feedforward {ff})",
-                p.x, p.y, -p.z
+                p.x,
+                p.y,
+                alt(p)
             );
         }
         CentreMotion::Waypoints {
@@ -111,7 +122,7 @@ pub fn describe(config: &Config) -> String {
             let _ = writeln!(
                 out,
                 "centre: follows system {sysid} with offset n {:.3}, e {:.3}, alt {:.3} (feedforward {ff})",
-                offset.x, offset.y, -offset.z
+                offset.x, offset.y, alt(offset)
             );
         }
     }

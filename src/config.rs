@@ -112,7 +112,11 @@ impl Position {
 
 impl fmt::Display for Position {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{{ n = {}, e = {}, alt = {} }}", self.n, self.e, self.alt)
+        write!(
+            f,
+            "{{ n = {}, e = {}, alt = {} }}",
+            self.n, self.e, self.alt
+        )
     }
 }
 
@@ -631,7 +635,11 @@ impl Validator {
                     s
                 }
                 None => {
-                    self.bad("centre.speed", "(missing)", "is required with waypoints (m/s)");
+                    self.bad(
+                        "centre.speed",
+                        "(missing)",
+                        "is required with waypoints (m/s)",
+                    );
                     0.0
                 }
             };
@@ -667,7 +675,11 @@ impl Validator {
             }
         } else if let Some(f) = &raw.follow {
             if !(1..=255).contains(&f.sysid) {
-                self.bad("centre.follow.sysid", f.sysid, "must be a MAVLink system id, 1..255");
+                self.bad(
+                    "centre.follow.sysid",
+                    f.sysid,
+                    "must be a MAVLink system id, 1..255",
+                );
             }
             let offset = match &f.offset {
                 Some(p) => self.position("centre.follow.offset", p).unwrap_or_default(),
@@ -915,8 +927,9 @@ fn datetime_to_unix(dt: &toml::value::Datetime) -> Option<f64> {
         toml::value::Offset::Custom { minutes } => minutes as i64,
     };
     let days = days_from_civil(date.year as i64, date.month as i64, date.day as i64);
-    let secs = days * 86_400 + time.hour as i64 * 3600 + time.minute as i64 * 60 + time.second as i64
-        - offset_min * 60;
+    let secs =
+        days * 86_400 + time.hour as i64 * 3600 + time.minute as i64 * 60 + time.second as i64
+            - offset_min * 60;
     Some(secs as f64 + time.nanosecond as f64 * 1e-9)
 }
 
@@ -978,19 +991,33 @@ v_max = 2
     fn every_range_is_checked() {
         let bad = [
             ("r_star = 80", "r_star = 0", "formation.r_star = 0"),
-            ("dr_in = 5", "dr_in = 80", "formation.dr_in = 80: must be < r_star"),
+            (
+                "dr_in = 5",
+                "dr_in = 80",
+                "formation.dr_in = 80: must be < r_star",
+            ),
             ("dr_out = 5", "dr_out = 0", "formation.dr_out = 0"),
             ("v_max = 2", "v_max = -1", "formation.v_max = -1"),
             ("dr_avoid = 5", "dr_avoid = 0", "formation.dr_avoid = 0"),
-            ("r_spacing = 95", "r_spacing = 4", "formation.r_spacing = 4: must be > dr_avoid"),
+            (
+                "r_spacing = 95",
+                "r_spacing = 4",
+                "formation.r_spacing = 4: must be > dr_avoid",
+            ),
             ("v_max = 2", "v_max = 2\ngamma = 0", "formation.gamma = 0"),
-            ("v_max = 2", "v_max = 2\nlambda = -1", "formation.lambda = -1"),
+            (
+                "v_max = 2",
+                "v_max = 2\nlambda = -1",
+                "formation.lambda = -1",
+            ),
             ("v_max = 2", "v_max = 2\ngain = 0", "formation.gain = 0"),
             ("v_max = 2", "v_max = nan", "formation.v_max = NaN"),
         ];
         for (from, to, expect) in bad {
             let text = BASE.replace(from, to);
-            let e = Config::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
+            let e = Config::parse(&text, Path::new("t.toml"))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(expect), "{to}: {e}");
         }
     }
@@ -998,8 +1025,13 @@ v_max = 2
     #[test]
     fn missing_keys_are_named() {
         let text = BASE.replace("dr_avoid = 5\n", "");
-        let e = Config::parse(&text, Path::new("t.toml")).unwrap_err().to_string();
-        assert!(e.contains("formation.dr_avoid = (missing): is required"), "{e}");
+        let e = Config::parse(&text, Path::new("t.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("formation.dr_avoid = (missing): is required"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1022,16 +1054,22 @@ v_max = 2
         )
         .unwrap();
         assert_eq!(c.formation.r_spacing, Spacing::Auto);
-        let e = Config::parse(&BASE.replace("r_spacing = 95", "r_spacing = \"wide\""), Path::new("t"))
-            .unwrap_err()
-            .to_string();
+        let e = Config::parse(
+            &BASE.replace("r_spacing = 95", "r_spacing = \"wide\""),
+            Path::new("t"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("\"auto\""), "{e}");
     }
 
     #[test]
     fn positions_are_up_positive() {
         let c = parse("[centre]\nposition = { n = 1, e = 2, alt = 30 }\n").unwrap();
-        assert_eq!(c.centre.motion, CentreMotion::Static(Vec3::new(1.0, 2.0, -30.0)));
+        assert_eq!(
+            c.centre.motion,
+            CentreMotion::Static(Vec3::new(1.0, 2.0, -30.0))
+        );
     }
 
     #[test]
@@ -1064,9 +1102,12 @@ agents = 30
     #[test]
     fn planar_runs_refuse_auto() {
         let text = BASE.replace("r_spacing = 95", "r_spacing = \"auto\"");
-        let e = Config::parse(&format!("{text}[simulate]\nagents = 4\nplanar = \"down\"\n"), Path::new("t"))
-            .unwrap_err()
-            .to_string();
+        let e = Config::parse(
+            &format!("{text}[simulate]\nagents = 4\nplanar = \"down\"\n"),
+            Path::new("t"),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("planar"), "{e}");
     }
 
@@ -1084,10 +1125,15 @@ agents = 30
         }
         assert_eq!(sim.events[1].action, EventAction::Remove(5));
         let e = message("[simulate]\nagents = 5\n[[simulate.events]]\nstep = 20\nremove = 6\n");
-        assert!(e.contains("simulate.events[0].remove = 6: no agent with that id"), "{e}");
+        assert!(
+            e.contains("simulate.events[0].remove = 6: no agent with that id"),
+            "{e}"
+        );
         let e = message("[simulate]\nagents = 5\nsteps = 100\n[[simulate.events]]\nstep = 200\nadd = \"random\"\n");
         assert!(e.contains("simulate.events[0].step = 200"), "{e}");
-        let e = message("[simulate]\nagents = 5\n[[simulate.events]]\nstep = 2\nset = { r_spacing = 1 }\n");
+        let e = message(
+            "[simulate]\nagents = 5\n[[simulate.events]]\nstep = 2\nset = { r_spacing = 1 }\n",
+        );
         assert!(e.contains("simulate.events[0].set.r_spacing = 1"), "{e}");
     }
 
@@ -1109,7 +1155,10 @@ agents = 30
         }
         assert!(c.centre.feedforward);
         let e = message("[centre]\nspeed = 2\n");
-        assert!(e.contains("centre.speed = (set): only applies with centre.waypoints"), "{e}");
+        assert!(
+            e.contains("centre.speed = (set): only applies with centre.waypoints"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -4,7 +4,6 @@
 //!
 //! - [`field`]: the formation field of SPEC section 1; pure maths, no I/O, no clock.
 
-
 pub mod centre;
 pub mod check;
 pub mod config;

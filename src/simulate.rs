@@ -22,7 +22,9 @@ pub enum SimError {
     #[error("{0}: has no [simulate] block to run")]
     NoSimulateBlock(String),
     /// A centre that follows a vehicle needs a live vehicle.
-    #[error("{0}: centre.follow needs a live target vehicle; simulate runs static or waypoint centres")]
+    #[error(
+        "{0}: centre.follow needs a live target vehicle; simulate runs static or waypoint centres"
+    )]
     FollowUnsupported(String),
     /// Writing the log failed.
     #[error("writing the log: {0}")]
@@ -318,7 +320,12 @@ pub fn run(
             params = field_params(&formation, agents.len(), feedforward, sim, opts);
         }
         let t = step as f64 * sim.dt;
-        let (c, c_dot) = centre.sample(t);
+        let (c, _) = centre.sample(t);
+        // The centre's velocity as its displacement over this step: exact
+        // for particles that move `v dt`, also across a waypoint corner or
+        // the final stop, where the instantaneous velocity jumps mid-step.
+        let (c_next, _) = centre.sample(t + sim.dt);
+        let c_dot = (c_next - c) / sim.dt;
         if let Some(axis) = sim.planar {
             let k = axis.index();
             for (_, p) in agents.iter_mut() {
@@ -335,7 +342,14 @@ pub fn run(
             .map(|t| shape.excursion(t.r))
             .fold(0.0, f64::max);
         let (min_pair, close) = pair_stats(&agents, params.dr_avoid);
-        note_step(&mut summary, step, in_band == agents.len() && close == 0, excursion, min_pair, close);
+        note_step(
+            &mut summary,
+            step,
+            in_band == agents.len() && close == 0,
+            excursion,
+            min_pair,
+            close,
+        );
 
         if let SimCentre::Path {
             t0: t0 @ None,
@@ -396,7 +410,7 @@ pub fn run(
     summary.r_star = shape.r_star;
     summary.r_spacing = params.r_spacing;
     summary.dr_avoid = params.dr_avoid;
-    if let Some(w) = log.as_deref_mut() {
+    if let Some(w) = log {
         w.flush()?;
     }
     Ok(summary)

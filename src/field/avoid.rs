@@ -73,7 +73,15 @@ mod tests {
     const RS: f64 = 95.0;
 
     fn push_at(dist: f64) -> Option<AvoidTerm> {
-        pair_push(1, &Vec3::new(dist, 0.0, 0.0), 2, &Vec3::zeros(), DR, RS, None)
+        pair_push(
+            1,
+            &Vec3::new(dist, 0.0, 0.0),
+            2,
+            &Vec3::zeros(),
+            DR,
+            RS,
+            None,
+        )
     }
 
     #[test]
@@ -127,10 +135,26 @@ mod tests {
     fn obstacle_form_has_no_dispersion() {
         // r_spacing <= radius: only the collision part, with the radius as dr_avoid.
         let radius = 8.0;
-        let t = pair_push(1, &Vec3::new(6.0, 0.0, 0.0), 9, &Vec3::zeros(), radius, 0.0, None)
-            .unwrap();
+        let t = pair_push(
+            1,
+            &Vec3::new(6.0, 0.0, 0.0),
+            9,
+            &Vec3::zeros(),
+            radius,
+            0.0,
+            None,
+        )
+        .unwrap();
         assert!((t.collision.x - (16.0 - 6.0) / 8.0).abs() < 1e-15);
-        assert!(pair_push(1, &Vec3::new(8.0, 0.0, 0.0), 9, &Vec3::zeros(), radius, 0.0, None)
-            .is_none());
+        assert!(pair_push(
+            1,
+            &Vec3::new(8.0, 0.0, 0.0),
+            9,
+            &Vec3::zeros(),
+            radius,
+            0.0,
+            None
+        )
+        .is_none());
     }
 }

@@ -1,7 +1,7 @@
 //! Putting the parts together: gain, feedforward, the speed cap and the
 //! collision-first budget (SPEC 1.5, 1.7 and 7).
 
-use super::{pair_push, Axis, Dispersion, Shape, Vec3};
+use super::{pair_push, AvoidTerm, Axis, Dispersion, Shape, Vec3};
 
 /// Every parameter the field needs, already resolved (`r_spacing` is a
 /// number here: `"auto"` is turned into one by the caller for the current
@@ -51,11 +51,11 @@ pub struct AgentInput<'a> {
     pub centre: Vec3,
     /// The centre's velocity, m/s (used only with feedforward).
     pub centre_velocity: Vec3,
-    /// The other agents, in ascending id order; an entry with the agent's
-    /// own id is skipped. Agents out of reach may be included or left out:
-    /// they contribute nothing either way.
+    /// The other agents, in any order (ascending id is cheapest); an entry
+    /// with the agent's own id is skipped. Agents out of reach may be
+    /// included or left out: they contribute nothing either way.
     pub others: &'a [(u32, Vec3)],
-    /// Obstacles, in ascending id order.
+    /// Obstacles, in any order.
     pub obstacles: &'a [Obstacle],
 }
 
@@ -97,15 +97,27 @@ fn finite(v: &Vec3) -> bool {
 /// The command for one agent (SPEC 1.5), with its parts.
 ///
 /// Non-finite inputs give a zero command: a NaN never reaches a setpoint.
+/// The other agents and obstacles may come in any order: their pushes are
+/// summed in ascending id order, so the result is the same bits whatever
+/// the order or the neighbour search (SPEC section 0).
 pub fn agent_command(params: &FieldParams, input: &AgentInput<'_>) -> Terms {
+    agent_command_with(params, input, &mut Vec::new())
+}
+
+/// [`agent_command`] with a caller-owned scratch buffer, so that a fleet
+/// tick allocates nothing per agent.
+pub fn agent_command_with(
+    params: &FieldParams,
+    input: &AgentInput<'_>,
+    scratch: &mut Vec<(u32, AvoidTerm)>,
+) -> Terms {
     let d = input.pos - input.centre;
     let shape = &params.shape;
     let r = shape.weighted_distance(&d);
     let u = shape.band_direction(&d, params.held);
     let band = shape.w(r) * u;
 
-    let mut collision = Vec3::zeros();
-    let mut dispersion = Vec3::zeros();
+    scratch.clear();
     for (other_id, q) in input.others {
         if *other_id == input.id || !finite(q) {
             continue;
@@ -119,18 +131,35 @@ pub fn agent_command(params: &FieldParams, input: &AgentInput<'_>) -> Terms {
             params.r_spacing,
             params.held,
         ) {
-            collision += t.collision;
-            dispersion += t.dispersion;
+            scratch.push((*other_id, t));
         }
     }
     for ob in input.obstacles {
         if ob.id == input.id || !finite(&ob.pos) || !ob.radius.is_finite() {
             continue;
         }
-        if let Some(t) = pair_push(input.id, &input.pos, ob.id, &ob.pos, ob.radius, 0.0, params.held)
-        {
-            collision += t.collision;
+        if let Some(t) = pair_push(
+            input.id,
+            &input.pos,
+            ob.id,
+            &ob.pos,
+            ob.radius,
+            0.0,
+            params.held,
+        ) {
+            scratch.push((ob.id, t));
         }
+    }
+    if !scratch.is_sorted_by_key(|(id, _)| *id) {
+        // Ties (one id given twice) are ordered by the push itself, so the
+        // sum does not depend on the input order either.
+        scratch.sort_by(|(a, ta), (b, tb)| a.cmp(b).then_with(|| term_key(ta).cmp(&term_key(tb))));
+    }
+    let mut collision = Vec3::zeros();
+    let mut dispersion = Vec3::zeros();
+    for (_, t) in scratch.iter() {
+        collision += t.collision;
+        dispersion += t.dispersion;
     }
     if params.dispersion == Dispersion::Surface {
         dispersion -= dispersion.dot(&u) * u;
@@ -143,10 +172,16 @@ pub fn agent_command(params: &FieldParams, input: &AgentInput<'_>) -> Terms {
     };
     let v = if params.avoid_priority {
         let vc = cap(params.gain * collision, params.v_max);
-        let rest = cap(params.gain * (band + dispersion) + ff, params.v_max - vc.norm());
+        let rest = cap(
+            params.gain * (band + dispersion) + ff,
+            params.v_max - vc.norm(),
+        );
         vc + rest
     } else {
-        cap(params.gain * (band + collision + dispersion) + ff, params.v_max)
+        cap(
+            params.gain * (band + collision + dispersion) + ff,
+            params.v_max,
+        )
     };
     let inputs_ok = finite(&input.pos) && finite(&input.centre) && finite(&input.centre_velocity);
     let v = if inputs_ok && finite(&v) {
@@ -164,6 +199,19 @@ pub fn agent_command(params: &FieldParams, input: &AgentInput<'_>) -> Terms {
     }
 }
 
+fn term_key(t: &AvoidTerm) -> [u64; 6] {
+    let c = &t.collision;
+    let d = &t.dispersion;
+    [
+        c.x.to_bits(),
+        c.y.to_bits(),
+        c.z.to_bits(),
+        d.x.to_bits(),
+        d.y.to_bits(),
+        d.z.to_bits(),
+    ]
+}
+
 /// The command for every agent of a fleet, by the naive neighbour sum
 /// (every agent considers every other). `agents` must be in ascending id
 /// order; the result is in the same order.
@@ -174,10 +222,11 @@ pub fn fleet_tick(
     centre_velocity: Vec3,
     obstacles: &[Obstacle],
 ) -> Vec<Terms> {
+    let mut scratch = Vec::new();
     agents
         .iter()
         .map(|(id, pos)| {
-            agent_command(
+            agent_command_with(
                 params,
                 &AgentInput {
                     id: *id,
@@ -187,6 +236,7 @@ pub fn fleet_tick(
                     others: agents,
                     obstacles,
                 },
+                &mut scratch,
             )
         })
         .collect()
@@ -280,7 +330,10 @@ mod tests {
         let mut p = params();
         p.dispersion = Dispersion::Surface;
         let pos = Vec3::new(60.0, 40.0, 20.0);
-        let others = [(2, Vec3::new(20.0, 10.0, 50.0)), (3, Vec3::new(70.0, 0.0, 0.0))];
+        let others = [
+            (2, Vec3::new(20.0, 10.0, 50.0)),
+            (3, Vec3::new(70.0, 0.0, 0.0)),
+        ];
         let t = agent_command(
             &p,
             &AgentInput {
@@ -428,7 +481,10 @@ mod tests {
     #[test]
     fn fleet_tick_skips_the_agent_itself() {
         let p = params();
-        let agents = [(1, Vec3::new(80.0, 0.0, 0.0)), (2, Vec3::new(80.0, 3.0, 0.0))];
+        let agents = [
+            (1, Vec3::new(80.0, 0.0, 0.0)),
+            (2, Vec3::new(80.0, 3.0, 0.0)),
+        ];
         let out = fleet_tick(&p, &agents, Vec3::zeros(), Vec3::zeros(), &[]);
         assert_eq!(out.len(), 2);
         // Symmetric pair, opposite pushes.

@@ -6,14 +6,16 @@
 //!
 //! All positions are in the fleet frame (local NED, metres); velocities in
 //! m/s. Other agents' contributions are summed in ascending id order
-//! (SPEC section 0), which callers guarantee by passing sorted slices.
+//! (SPEC section 0), whatever order they are given in.
 
 mod avoid;
 mod command;
 mod shape;
 
 pub use avoid::{pair_push, AvoidTerm};
-pub use command::{agent_command, cap, fleet_tick, AgentInput, FieldParams, Obstacle, Terms};
+pub use command::{
+    agent_command, agent_command_with, cap, fleet_tick, AgentInput, FieldParams, Obstacle, Terms,
+};
 pub use shape::{Shape, ShapeKind};
 
 use nalgebra::Vector3;

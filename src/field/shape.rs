@@ -49,7 +49,11 @@ impl ShapeKind {
 impl Shape {
     /// Semi-axes (north, east, down) of the surface `r = r_star`.
     pub fn semi_axes(&self) -> [f64; 3] {
-        [self.r_star, self.r_star / self.gamma, self.r_star / self.lambda]
+        [
+            self.r_star,
+            self.r_star / self.gamma,
+            self.r_star / self.lambda,
+        ]
     }
 
     /// The inner surface's level, `r_star - dr_in`.
@@ -233,9 +237,18 @@ mod tests {
         let s = shape(1.0, 1.0);
         let zero = Vec3::zeros();
         assert_eq!(s.band_direction(&zero, None), Vec3::new(1.0, 0.0, 0.0));
-        assert_eq!(s.band_direction(&zero, Some(Axis::Down)), Vec3::new(1.0, 0.0, 0.0));
-        assert_eq!(s.band_direction(&zero, Some(Axis::East)), Vec3::new(1.0, 0.0, 0.0));
-        assert_eq!(s.band_direction(&zero, Some(Axis::North)), Vec3::new(0.0, 1.0, 0.0));
+        assert_eq!(
+            s.band_direction(&zero, Some(Axis::Down)),
+            Vec3::new(1.0, 0.0, 0.0)
+        );
+        assert_eq!(
+            s.band_direction(&zero, Some(Axis::East)),
+            Vec3::new(1.0, 0.0, 0.0)
+        );
+        assert_eq!(
+            s.band_direction(&zero, Some(Axis::North)),
+            Vec3::new(0.0, 1.0, 0.0)
+        );
         // Just above the threshold the true direction is used.
         let tiny = Vec3::new(0.0, 0.0, 2e-9);
         assert_eq!(s.band_direction(&tiny, None), Vec3::new(0.0, 0.0, 1.0));
