@@ -3,3 +3,10 @@
 //! The map (data flows one way: link -> vehicle -> peers -> field -> limits -> setpoint -> link):
 //!
 //! - [`field`]: the formation field of SPEC section 1; pure maths, no I/O, no clock.
+//! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
+//! - [`peerwire`]: the peer-exchange wire format, MAVLink 2 `LOCAL_POSITION_NED` frames, optionally signed (SPEC 3.3); sans-IO.
+//! - [`peers`]: the peer table: who is where, since when, active, obstacle or forgotten (SPEC 3.3); sans-IO.
+
+pub mod frame;
+pub mod peers;
+pub mod peerwire;
