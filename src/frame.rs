@@ -12,6 +12,14 @@
 //! the fleet frame agrees with the autopilot's own arithmetic to millimetres
 //! near the origin.
 //!
+//! The constant offset is exact for ArduPilot's north axis and a first-order
+//! model otherwise: both projections bend (PX4's great circles, ArduPilot's
+//! cosine of the mean latitude), so `project(o_v, p) + project(f, o_v)`
+//! differs from `project(f, p)` by about `|o_v| |p| tan(lat) / R`. With
+//! origins within 50 m of the fleet origin and positions within 500 m that
+//! is below 2 cm up to 60 degrees of latitude (tested); at 69 degrees with
+//! origins 150 m apart and a vehicle 475 m away it reaches 3 cm.
+//!
 //! Pure maths and a small state machine: no I/O, no clock.
 //!
 //! Conventions: latitude and longitude in degrees (WGS-84), altitude in
