@@ -6,6 +6,8 @@
 //! - [`centre`]: where the formation centre is at time t (static, waypoints).
 //! - [`config`]: TOML -> typed, validated `Config`; errors name file, key and why.
 //! - [`check`]: the derived values `formationd check` prints.
+//! - [`vehicle`]: one vehicle's guidance state machine (handshake, freshness, modes, engage, failsafes); sans-IO.
+//! - [`daemon`]: the sans-IO core: own vehicles, peer table, centre and field at each tick.
 //! - [`simulate`]: the offline runner: the same field, particles, no sockets.
 //! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
 //! - [`peerwire`]: the peer-exchange wire format, MAVLink 2 `LOCAL_POSITION_NED` frames, optionally signed (SPEC 3.3); sans-IO.
@@ -14,8 +16,10 @@
 pub mod centre;
 pub mod check;
 pub mod config;
+pub mod daemon;
 pub mod field;
 pub mod frame;
 pub mod peers;
 pub mod peerwire;
 pub mod simulate;
+pub mod vehicle;

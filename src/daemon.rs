@@ -1,0 +1,419 @@
+//! The daemon's core, sans-IO: its own vehicles, the peer table, the centre
+//! and the field, ticked at a fixed rate with the time passed in.
+//!
+//! One tick: own fresh positions and active peers make the team (ascending
+//! sysid), silent peers and own vehicles whose link went quiet are
+//! obstacles (SPEC 3.3), the field gives each own vehicle its velocity, and
+//! each vehicle's state machine decides what to send. Peer datagrams to
+//! send are queued ([`Daemon::poll_peer_datagram`]).
+//!
+//! Positions are fleet-frame NED metres; time `now` is a monotonic
+//! [`Duration`] since the daemon started; `now_unix` is wall-clock time
+//! (for signing and UTC waypoint starts) and is also passed in.
+
+use std::collections::{BTreeSet, VecDeque};
+use std::time::Duration;
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use tracing::{info, warn};
+
+use crate::centre::WaypointPath;
+use crate::config::{CentreMotion, Formation, WaypointStart};
+use crate::field::{agent_command_with, Dispersion, FieldParams, Obstacle, Vec3};
+use crate::frame::{GeoPoint, Projection};
+use crate::peers::{PeerParams, PeerTable};
+use crate::peerwire::{self, PeerPolicy, ReplayGuard, Signer, WireStats};
+use crate::vehicle::{Operator, Vehicle, VehicleStatus};
+
+/// Everything the core needs, validated.
+#[derive(Debug, Clone)]
+pub struct CoreConfig {
+    /// The formation.
+    pub formation: Formation,
+    /// The centre's motion.
+    pub centre: CentreMotion,
+    /// Feedforward of the centre velocity.
+    pub feedforward: bool,
+    /// Collision part first (SPEC 7); on by default when flying.
+    pub avoid_priority: bool,
+    /// Peer-table parameters (also used for own silent vehicles).
+    pub peers: PeerParams,
+    /// The fleet origin (for a followed target's GLOBAL_POSITION_INT).
+    pub fleet_origin: GeoPoint,
+    /// Share own positions with other daemons.
+    pub share: bool,
+}
+
+/// Counters of the whole daemon.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CoreStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Pair-ticks closer than dr_avoid (separation monitor).
+    pub close_pairs: u64,
+    /// Smallest pair distance seen among flying vehicles, metres.
+    pub min_pair: Option<f64>,
+    /// Peer datagrams queued.
+    pub peer_sent: u64,
+}
+
+/// The daemon's core.
+#[derive(Debug)]
+pub struct Daemon {
+    cfg: CoreConfig,
+    vehicles: Vec<Vehicle>,
+    peers: PeerTable,
+    own_table: PeerTable,
+    path: Option<WaypointPath>,
+    /// Daemon time (s) the waypoint motion began.
+    centre_t0: Option<f64>,
+    follow: Option<(Duration, Vec3, Vec3)>,
+    policy: PeerPolicy,
+    replay: ReplayGuard,
+    signer: Option<Signer>,
+    wire: WireStats,
+    peer_out: VecDeque<Vec<u8>>,
+    peer_seq: u8,
+    stats: CoreStats,
+    last_spacing: Option<f64>,
+    formed_at: Option<Duration>,
+    formed_now: bool,
+    scratch: Vec<(u32, crate::field::AvoidTerm)>,
+}
+
+impl Daemon {
+    /// A core for these vehicles.
+    pub fn new(
+        cfg: CoreConfig,
+        vehicles: Vec<Vehicle>,
+        policy: PeerPolicy,
+        signer: Option<Signer>,
+    ) -> Result<Daemon, crate::peers::PeerParamsError> {
+        let own: BTreeSet<u8> = vehicles.iter().map(|v| v.sysid()).collect();
+        let peers = PeerTable::new(cfg.peers.clone(), own)?;
+        let mut own_params = cfg.peers.clone();
+        own_params.roster = None;
+        let own_table = PeerTable::new(own_params, BTreeSet::new())?;
+        let path = match &cfg.centre {
+            CentreMotion::Waypoints {
+                points,
+                speed,
+                looped,
+                ..
+            } => Some(WaypointPath::new(points.clone(), *speed, *looped)),
+            _ => None,
+        };
+        Ok(Daemon {
+            cfg,
+            vehicles,
+            peers,
+            own_table,
+            path,
+            centre_t0: None,
+            follow: None,
+            policy,
+            replay: ReplayGuard::new(),
+            signer,
+            wire: WireStats::default(),
+            peer_out: VecDeque::new(),
+            peer_seq: 0,
+            stats: CoreStats::default(),
+            last_spacing: None,
+            formed_at: None,
+            formed_now: false,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The own vehicles.
+    pub fn vehicles(&self) -> &[Vehicle] {
+        &self.vehicles
+    }
+
+    /// One own vehicle, mutably (tests, operator commands).
+    pub fn vehicle_mut(&mut self, i: usize) -> Option<&mut Vehicle> {
+        self.vehicles.get_mut(i)
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> CoreStats {
+        self.stats
+    }
+
+    /// Peer wire counters.
+    pub fn wire_stats(&self) -> WireStats {
+        self.wire
+    }
+
+    /// The peer table.
+    pub fn peers(&self) -> &PeerTable {
+        &self.peers
+    }
+
+    /// When the formation first formed (daemon time).
+    pub fn formed_at(&self) -> Option<Duration> {
+        self.formed_at
+    }
+
+    /// Whether the formation is formed at the last tick (SPEC section 0).
+    pub fn formed(&self) -> bool {
+        self.formed_now
+    }
+
+    /// A message from own vehicle `i`'s link. A followed target's
+    /// `GLOBAL_POSITION_INT` is taken from any link.
+    pub fn handle_vehicle_message(
+        &mut self,
+        now: Duration,
+        i: usize,
+        header: &MavHeader,
+        msg: &MavMessage,
+    ) {
+        if let (CentreMotion::Follow { sysid, .. }, MavMessage::GLOBAL_POSITION_INT(g)) =
+            (&self.cfg.centre, msg)
+        {
+            if header.system_id == *sysid as u32 {
+                self.follow_update(now, g);
+            }
+        }
+        if let Some(v) = self.vehicles.get_mut(i) {
+            v.handle_message(now, header, msg);
+        }
+    }
+
+    fn follow_update(&mut self, now: Duration, g: &mavlink::dialects::common::GLOBAL_POSITION_INT_DATA) {
+        let Ok(point) = GeoPoint::from_mavlink(g.lat, g.lon, g.alt) else {
+            return;
+        };
+        let pos = Projection::Px4.project(&self.cfg.fleet_origin, &point);
+        let vel = Vec3::new(g.vx as f64, g.vy as f64, g.vz as f64) / 100.0;
+        if pos.iter().chain(vel.iter()).all(|x| x.is_finite()) {
+            self.follow = Some((now, pos, vel));
+        }
+    }
+
+    /// A datagram from the peer socket.
+    pub fn handle_peer_datagram(&mut self, now: Duration, now_unix: Duration, bytes: &[u8]) {
+        for outcome in peerwire::decode(bytes, &self.policy, &mut self.replay, now_unix) {
+            self.wire.record(&outcome);
+            if let Ok(report) = outcome {
+                let _ = self.peers.handle_wire(now, &report);
+            }
+        }
+        while let Some(e) = self.peers.poll_event() {
+            info!("peer: {e:?}");
+        }
+    }
+
+    /// An operator command for vehicle `i`, or all when `None`.
+    pub fn operator(&mut self, now: Duration, target: Option<usize>, op: Operator) {
+        for (k, v) in self.vehicles.iter_mut().enumerate() {
+            if target.is_none_or(|t| t == k) {
+                v.handle_operator(now, op);
+            }
+        }
+    }
+
+    /// Begin shutdown on every vehicle; returns how many were told to hold.
+    pub fn begin_shutdown(&mut self, now: Duration) -> usize {
+        self.vehicles
+            .iter_mut()
+            .map(|v| v.begin_shutdown(now) as usize)
+            .sum()
+    }
+
+    /// Every vehicle's shutdown command was answered.
+    pub fn shutdown_settled(&self) -> bool {
+        self.vehicles.iter().all(|v| v.shutdown_settled())
+    }
+
+    /// Next message for own vehicle `i`.
+    pub fn poll_vehicle_transmit(&mut self, i: usize) -> Option<(MavHeader, MavMessage)> {
+        self.vehicles.get_mut(i)?.poll_transmit()
+    }
+
+    /// Next datagram for the peer socket.
+    pub fn poll_peer_datagram(&mut self) -> Option<Vec<u8>> {
+        self.peer_out.pop_front()
+    }
+
+    /// Status snapshots.
+    pub fn status(&self, now: Duration) -> Vec<VehicleStatus> {
+        self.vehicles.iter().map(|v| v.status(now)).collect()
+    }
+
+    /// Where the centre is and how it moves at daemon time `now`.
+    pub fn centre(&self, now: Duration, now_unix: Duration) -> (Vec3, Vec3) {
+        match &self.cfg.centre {
+            CentreMotion::Static(c) => (*c, Vec3::zeros()),
+            CentreMotion::Waypoints { start, .. } => {
+                let Some(path) = &self.path else {
+                    return (Vec3::zeros(), Vec3::zeros());
+                };
+                let elapsed = match start {
+                    WaypointStart::Immediately => now.as_secs_f64(),
+                    WaypointStart::At(t) => now_unix.as_secs_f64() - t,
+                    WaypointStart::WhenFormed => match self.centre_t0 {
+                        Some(t0) => now.as_secs_f64() - t0,
+                        None => 0.0,
+                    },
+                };
+                path.sample(elapsed)
+            }
+            CentreMotion::Follow { offset, .. } => match self.follow {
+                Some((_, p, v)) => (p + offset, v),
+                None => (*offset, Vec3::zeros()),
+            },
+        }
+    }
+
+    /// Start every vehicle's auto sequence (engage = auto).
+    pub fn start_auto(&mut self, now: Duration) {
+        for v in &mut self.vehicles {
+            v.start_auto(now);
+        }
+    }
+
+    /// One control tick.
+    pub fn handle_tick(&mut self, now: Duration, now_unix: Duration) {
+        self.stats.ticks += 1;
+        let now_ms = now.as_millis() as u32;
+        // Own vehicles: fresh ones are agents; the table keeps silent ones
+        // as obstacles.
+        let mut own_fresh: Vec<(usize, u8, Vec3)> = Vec::new();
+        for (i, v) in self.vehicles.iter().enumerate() {
+            if let Some(p) = v.fleet_position(now) {
+                own_fresh.push((i, v.sysid(), p));
+                let _ = self.own_table.handle_report(now, v.sysid(), now_ms, p);
+            }
+        }
+        while self.own_table.poll_event().is_some() {}
+        let own_snap = self.own_table.snapshot(now);
+        let peer_snap = self.peers.snapshot(now);
+        while let Some(e) = self.peers.poll_event() {
+            info!("peer: {e:?}");
+        }
+
+        let mut team: Vec<(u32, Vec3)> = own_fresh
+            .iter()
+            .map(|(_, id, p)| (*id as u32, *p))
+            .chain(peer_snap.active.iter().map(|(id, p)| (*id as u32, *p)))
+            .collect();
+        team.sort_by_key(|(id, _)| *id);
+        let mut obstacles: Vec<Obstacle> = own_snap
+            .obstacles
+            .iter()
+            .chain(peer_snap.obstacles.iter())
+            .filter(|o| !team.iter().any(|(id, _)| *id == o.id as u32))
+            .map(|o| Obstacle {
+                id: o.id as u32,
+                pos: o.pos,
+                radius: o.radius,
+            })
+            .collect();
+        obstacles.sort_by_key(|o| o.id);
+
+        let f = &self.cfg.formation;
+        let (spacing, clamped) = f.spacing_for(team.len().max(1));
+        if self.last_spacing != Some(spacing) {
+            if clamped {
+                warn!(
+                    "auto r_spacing for a team of {} is below 1.5 dr_avoid: clamped to {spacing:.2} m",
+                    team.len()
+                );
+            } else if self.last_spacing.is_some() {
+                info!("team of {}: r_spacing {spacing:.2} m", team.len());
+            }
+            self.last_spacing = Some(spacing);
+        }
+        let params = FieldParams {
+            shape: f.shape,
+            dr_avoid: f.dr_avoid,
+            r_spacing: spacing,
+            gain: f.gain,
+            v_max: f.v_max,
+            dispersion: f.dispersion,
+            feedforward: self.cfg.feedforward,
+            avoid_priority: self.cfg.avoid_priority,
+            held: None,
+        };
+        let (c, c_dot) = self.centre(now, now_unix);
+
+        // Separation monitor and the formed test over the team.
+        let mut close = 0;
+        let mut min_pair: Option<f64> = None;
+        for (k, (ia, a)) in team.iter().enumerate() {
+            for (ib, b) in &team[k + 1..] {
+                let d = (a - b).norm();
+                min_pair = Some(min_pair.map_or(d, |m: f64| m.min(d)));
+                if d < f.dr_avoid {
+                    close += 1;
+                    warn!("separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)", f.dr_avoid);
+                }
+            }
+        }
+        let engaged_all = !self.vehicles.is_empty() && self.vehicles.iter().all(|v| v.engaged());
+        if engaged_all {
+            self.stats.close_pairs += close;
+            if let Some(m) = min_pair {
+                self.stats.min_pair = Some(self.stats.min_pair.map_or(m, |x: f64| x.min(m)));
+            }
+        }
+        let all_in_band = team
+            .iter()
+            .all(|(_, p)| f.shape.in_band(f.shape.weighted_distance(&(p - c))));
+        self.formed_now = engaged_all && !team.is_empty() && all_in_band && close == 0;
+        if self.formed_now && self.formed_at.is_none() {
+            info!("formation formed at t = {:.1} s", now.as_secs_f64());
+            self.formed_at = Some(now);
+            if self.centre_t0.is_none() {
+                self.centre_t0 = Some(now.as_secs_f64());
+            }
+        }
+
+        // The field for each own vehicle, then its state machine.
+        for (i, v) in self.vehicles.iter_mut().enumerate() {
+            let field = own_fresh
+                .iter()
+                .find(|(k, _, _)| *k == i)
+                .filter(|_| v.wants_field())
+                .map(|(_, id, p)| {
+                    let input = crate::field::AgentInput {
+                        id: *id as u32,
+                        pos: *p,
+                        centre: c,
+                        centre_velocity: c_dot,
+                        others: &team,
+                        obstacles: &obstacles,
+                    };
+                    agent_command_with(&params, &input, &mut self.scratch).v
+                });
+            v.handle_tick(now, field);
+        }
+
+        // Tell the peers.
+        if self.cfg.share {
+            for (i, id, p) in &own_fresh {
+                let vel = self.vehicles[*i].velocity().unwrap_or_default();
+                let seq = self.peer_seq;
+                self.peer_seq = self.peer_seq.wrapping_add(1);
+                match peerwire::encode(*id, now_ms, p, &vel, seq, self.signer.as_mut(), now_unix) {
+                    Ok(bytes) => {
+                        self.peer_out.push_back(bytes);
+                        self.stats.peer_sent += 1;
+                    }
+                    Err(e) => warn!("peer message for system {id} not sent: {e}"),
+                }
+            }
+            while self.peer_out.len() > 4096 {
+                self.peer_out.pop_front();
+            }
+        }
+    }
+
+    /// The dispersion mode in force (for reports).
+    pub fn dispersion(&self) -> Dispersion {
+        self.cfg.formation.dispersion
+    }
+}
