@@ -9,6 +9,7 @@
 //! `alt` up-positive metres above the fleet origin (SPEC section 0); they are
 //! turned into fleet-frame NED (`down = -alt`) here and nowhere else.
 
+use std::collections::BTreeSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -400,12 +401,187 @@ struct RawSimulate {
     events: Vec<RawEvent>,
 }
 
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDaemon {
+    rate_hz: Option<f64>,
+    engage: Option<String>,
+    takeoff_alt: Option<f64>,
+    climb_speed: Option<f64>,
+    position_timeout: Option<f64>,
+    hold_after: Option<f64>,
+    link_timeout: Option<f64>,
+    control_socket: Option<PathBuf>,
+    status_interval: Option<f64>,
+    log: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawOrigin {
+    lat: f64,
+    lon: f64,
+    alt: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawVehicle {
+    name: Option<String>,
+    sysid: i64,
+    connection: String,
+    local_port: Option<i64>,
+    offset: Option<Position>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPeers {
+    listen: Option<String>,
+    send: Option<Vec<String>>,
+    timeout: Option<f64>,
+    forget: Option<f64>,
+    obstacle_growth: Option<f64>,
+    obstacle_radius_max: Option<f64>,
+    max_speed: Option<f64>,
+    roster: Option<Vec<i64>>,
+    key_file: Option<PathBuf>,
+    link_id: Option<i64>,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawConfig {
     formation: RawFormation,
     centre: Option<RawCentre>,
     simulate: Option<RawSimulate>,
+    daemon: Option<RawDaemon>,
+    fleet_origin: Option<RawOrigin>,
+    #[serde(default)]
+    vehicle: Vec<RawVehicle>,
+    peers: Option<RawPeers>,
+}
+
+
+/// Default control rate, Hz (SPEC 3: PX4 needs more than 2 Hz).
+pub const DEFAULT_RATE_HZ: f64 = 20.0;
+/// Default take-off height, metres above where the vehicle was armed.
+pub const DEFAULT_TAKEOFF_ALT: f64 = 5.0;
+/// Default PX4 take-off climb speed, m/s.
+pub const DEFAULT_CLIMB_SPEED: f64 = 1.5;
+/// Default own-position freshness limit, seconds.
+pub const DEFAULT_POSITION_TIMEOUT: f64 = 0.5;
+/// Default stale time before hold, seconds.
+pub const DEFAULT_HOLD_AFTER: f64 = 2.0;
+/// Default link silence before the link counts as lost, seconds.
+pub const DEFAULT_LINK_TIMEOUT: f64 = 1.5;
+/// Default status line period, seconds.
+pub const DEFAULT_STATUS_INTERVAL: f64 = 5.0;
+/// Default peer listen address.
+pub const DEFAULT_PEER_LISTEN: &str = "0.0.0.0:15600";
+
+/// How the daemon reaches one autopilot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Connection {
+    /// Bind this address and answer whoever sends (the autopilot speaks first).
+    UdpIn(std::net::SocketAddr),
+    /// Send to this address from a fixed local port (we speak first).
+    UdpOut {
+        /// The autopilot's address.
+        remote: std::net::SocketAddr,
+        /// Our fixed local port (0 = any, not recommended: PX4 latches onto
+        /// the first client address).
+        local_port: u16,
+    },
+}
+
+/// One `[[vehicle]]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleEntry {
+    /// Name for logs and operator commands.
+    pub name: String,
+    /// Expected MAVLink system id.
+    pub sysid: u8,
+    /// The link.
+    pub connection: Connection,
+    /// Fixed offset of the estimator origin in the fleet frame (NED), or
+    /// `None` to take it from `GPS_GLOBAL_ORIGIN`.
+    pub offset: Option<Vec3>,
+}
+
+/// The `[daemon]` block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaemonSettings {
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Auto or manual engage.
+    pub engage_auto: bool,
+    /// Take-off height, metres.
+    pub takeoff_alt: f64,
+    /// PX4 climb speed, m/s.
+    pub climb_speed: f64,
+    /// Seconds.
+    pub position_timeout: f64,
+    /// Seconds.
+    pub hold_after: f64,
+    /// Seconds.
+    pub link_timeout: f64,
+    /// Unix socket for `formationd ctl`.
+    pub control_socket: Option<PathBuf>,
+    /// Status line period, seconds.
+    pub status_interval: f64,
+    /// Fleet-frame CSV log.
+    pub log: Option<PathBuf>,
+}
+
+/// The fleet origin, WGS-84 degrees and metres AMSL.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FleetOrigin {
+    /// Latitude, degrees.
+    pub lat: f64,
+    /// Longitude, degrees.
+    pub lon: f64,
+    /// Altitude AMSL, metres.
+    pub alt: f64,
+}
+
+/// The `[peers]` block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PeerSettings {
+    /// Address the peer socket binds.
+    pub listen: std::net::SocketAddr,
+    /// Where own positions go (unicast or broadcast).
+    pub send: Vec<std::net::SocketAddr>,
+    /// Seconds.
+    pub timeout: f64,
+    /// Seconds.
+    pub forget: f64,
+    /// m/s.
+    pub obstacle_growth: f64,
+    /// Metres (default 2 dr_avoid).
+    pub obstacle_radius_max: Option<f64>,
+    /// Fastest believable peer, m/s.
+    pub max_speed: Option<f64>,
+    /// Accepted peer system ids.
+    pub roster: Option<Vec<u8>>,
+    /// Signing key file.
+    pub key_file: Option<PathBuf>,
+    /// Our signing link id.
+    pub link_id: u8,
+}
+
+/// Everything `run` needs beyond the formation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Flight {
+    /// The daemon block.
+    pub daemon: DaemonSettings,
+    /// The fleet origin, when any vehicle takes its frame from GPS.
+    pub fleet_origin: Option<FleetOrigin>,
+    /// Own vehicles.
+    pub vehicles: Vec<VehicleEntry>,
+    /// The peer exchange, if configured.
+    pub peers: Option<PeerSettings>,
 }
 
 /// A loaded, validated configuration.
@@ -419,6 +595,8 @@ pub struct Config {
     pub centre: CentreConfig,
     /// The offline run, if the file has one.
     pub simulate: Option<SimulateConfig>,
+    /// The flying part (`[daemon]`, `[[vehicle]]`, `[peers]`), if any.
+    pub flight: Option<Flight>,
 }
 
 impl Config {
@@ -447,6 +625,7 @@ impl Config {
         if let (Some(f), Some(Some(sim))) = (formation.as_ref(), simulate.as_ref()) {
             v.team_checks(f, sim);
         }
+        let flight = v.flight(&raw, formation.as_ref());
         if !v.problems.is_empty() {
             return Err(ConfigError::Invalid {
                 file: source.to_path_buf(),
@@ -460,6 +639,7 @@ impl Config {
                 formation,
                 centre,
                 simulate: simulate.flatten(),
+                flight,
             }),
             _ => Err(ConfigError::Invalid {
                 file: source.to_path_buf(),
@@ -840,6 +1020,196 @@ impl Validator {
         })
     }
 
+    fn seconds(&mut self, key: &str, v: Option<f64>, default: f64) -> f64 {
+        let x = v.unwrap_or(default);
+        self.positive(key, x);
+        x
+    }
+
+    fn flight(&mut self, raw: &RawConfig, formation: Option<&Formation>) -> Option<Flight> {
+        if raw.daemon.is_none() && raw.vehicle.is_empty() && raw.peers.is_none() {
+            return None;
+        }
+        let before = self.problems.len();
+        let d = raw.daemon.clone().unwrap_or_default();
+        let rate_hz = d.rate_hz.unwrap_or(DEFAULT_RATE_HZ);
+        if !rate_hz.is_finite() || !(2.5..=200.0).contains(&rate_hz) {
+            self.bad(
+                "daemon.rate_hz",
+                rate_hz,
+                "must be between 2.5 and 200 (PX4 needs more than 2 Hz)",
+            );
+        }
+        let engage_auto = match d.engage.as_deref() {
+            None | Some("manual") => false,
+            Some("auto") => true,
+            Some(other) => {
+                self.bad("daemon.engage", format!("{other:?}"), "must be \"manual\" or \"auto\"");
+                false
+            }
+        };
+        let takeoff_alt = self.seconds("daemon.takeoff_alt", d.takeoff_alt, DEFAULT_TAKEOFF_ALT);
+        let climb_speed = self.seconds("daemon.climb_speed", d.climb_speed, DEFAULT_CLIMB_SPEED);
+        let position_timeout = self.seconds(
+            "daemon.position_timeout",
+            d.position_timeout,
+            DEFAULT_POSITION_TIMEOUT,
+        );
+        let hold_after = self.seconds("daemon.hold_after", d.hold_after, DEFAULT_HOLD_AFTER);
+        let link_timeout = self.seconds("daemon.link_timeout", d.link_timeout, DEFAULT_LINK_TIMEOUT);
+        let status_interval = self.seconds(
+            "daemon.status_interval",
+            d.status_interval,
+            DEFAULT_STATUS_INTERVAL,
+        );
+        let fleet_origin = raw.fleet_origin.map(|o| {
+            if !o.lat.is_finite() || !(-90.0..=90.0).contains(&o.lat) {
+                self.bad("fleet_origin.lat", o.lat, "must be a latitude in degrees, -90..90");
+            }
+            if !o.lon.is_finite() || !(-180.0..=180.0).contains(&o.lon) {
+                self.bad("fleet_origin.lon", o.lon, "must be a longitude in degrees, -180..180");
+            }
+            if !o.alt.is_finite() {
+                self.bad("fleet_origin.alt", o.alt, "must be finite (metres AMSL)");
+            }
+            FleetOrigin {
+                lat: o.lat,
+                lon: o.lon,
+                alt: o.alt,
+            }
+        });
+        if raw.vehicle.is_empty() {
+            self.bad("vehicle", "[]", "at least one [[vehicle]] is needed to fly");
+        }
+        let mut vehicles = Vec::new();
+        let mut seen = BTreeSet::new();
+        for (i, rv) in raw.vehicle.iter().enumerate() {
+            let key = format!("vehicle[{i}]");
+            if !(1..=255).contains(&rv.sysid) {
+                self.bad(&format!("{key}.sysid"), rv.sysid, "must be a MAVLink system id, 1..255");
+            } else if !seen.insert(rv.sysid) {
+                self.bad(&format!("{key}.sysid"), rv.sysid, "is given to two vehicles");
+            }
+            let connection = match parse_connection(&rv.connection, rv.local_port) {
+                Ok(c) => Some(c),
+                Err(reason) => {
+                    self.bad(&format!("{key}.connection"), format!("{:?}", rv.connection), reason);
+                    None
+                }
+            };
+            if let Some(p) = rv.local_port {
+                if !(0..=65535).contains(&p) {
+                    self.bad(&format!("{key}.local_port"), p, "must be a UDP port, 0..65535");
+                }
+            }
+            let offset = rv
+                .offset
+                .as_ref()
+                .and_then(|p| self.position(&format!("{key}.offset"), p));
+            if rv.offset.is_none() && fleet_origin.is_none() {
+                self.bad(
+                    &format!("{key}.offset"),
+                    "(missing)",
+                    "give the vehicle's offset { n, e, alt }, or a [fleet_origin] to take it from GPS_GLOBAL_ORIGIN",
+                );
+            }
+            if let Some(connection) = connection {
+                vehicles.push(VehicleEntry {
+                    name: rv.name.clone().unwrap_or_else(|| format!("v{}", rv.sysid)),
+                    sysid: rv.sysid.clamp(1, 255) as u8,
+                    connection,
+                    offset,
+                });
+            }
+        }
+        let peers = raw.peers.as_ref().map(|p| {
+            let listen_s = p.listen.clone().unwrap_or_else(|| DEFAULT_PEER_LISTEN.into());
+            let listen = listen_s.parse().unwrap_or_else(|_| {
+                self.bad("peers.listen", format!("{listen_s:?}"), "must be ADDRESS:PORT");
+                std::net::SocketAddr::from(([0, 0, 0, 0], 15600))
+            });
+            let send = p
+                .send
+                .clone()
+                .unwrap_or_default()
+                .iter()
+                .enumerate()
+                .filter_map(|(i, a)| match a.parse() {
+                    Ok(x) => Some(x),
+                    Err(_) => {
+                        self.bad(&format!("peers.send[{i}]"), format!("{a:?}"), "must be ADDRESS:PORT");
+                        None
+                    }
+                })
+                .collect();
+            let timeout = self.seconds("peers.timeout", p.timeout, 1.0);
+            let forget = self.seconds("peers.forget", p.forget, 30.0);
+            if forget <= timeout {
+                self.bad("peers.forget", forget, format!("must be longer than peers.timeout ({timeout})"));
+            }
+            let obstacle_growth = p.obstacle_growth.unwrap_or(0.5);
+            if !obstacle_growth.is_finite() || obstacle_growth < 0.0 {
+                self.bad("peers.obstacle_growth", obstacle_growth, "must be >= 0 (m/s)");
+            }
+            if let (Some(r), Some(f)) = (p.obstacle_radius_max, formation) {
+                if !r.is_finite() || r < f.dr_avoid {
+                    self.bad("peers.obstacle_radius_max", r, format!("must be >= dr_avoid ({})", f.dr_avoid));
+                }
+            }
+            if let Some(m) = p.max_speed {
+                self.positive("peers.max_speed", m);
+            }
+            let roster = p.roster.as_ref().map(|r| {
+                r.iter()
+                    .filter_map(|id| {
+                        if (1..=255).contains(id) {
+                            Some(*id as u8)
+                        } else {
+                            self.bad("peers.roster", id, "system ids are 1..255");
+                            None
+                        }
+                    })
+                    .collect()
+            });
+            let link_id = p.link_id.unwrap_or(0);
+            if !(0..=255).contains(&link_id) {
+                self.bad("peers.link_id", link_id, "must be 0..255");
+            }
+            PeerSettings {
+                listen,
+                send,
+                timeout,
+                forget,
+                obstacle_growth,
+                obstacle_radius_max: p.obstacle_radius_max,
+                max_speed: p.max_speed,
+                roster,
+                key_file: p.key_file.clone(),
+                link_id: link_id.clamp(0, 255) as u8,
+            }
+        });
+        if self.problems.len() > before {
+            return None;
+        }
+        Some(Flight {
+            daemon: DaemonSettings {
+                rate_hz,
+                engage_auto,
+                takeoff_alt,
+                climb_speed,
+                position_timeout,
+                hold_after,
+                link_timeout,
+                control_socket: d.control_socket.clone(),
+                status_interval,
+                log: d.log.clone(),
+            },
+            fleet_origin,
+            vehicles,
+            peers,
+        })
+    }
+
     /// Team size against capacity and the auto spacing floor, for every
     /// team size the run goes through.
     fn team_checks(&mut self, formation: &Formation, sim: &SimulateConfig) {
@@ -914,6 +1284,32 @@ impl Validator {
                 );
             }
         }
+    }
+}
+
+/// Parse `udpin:ADDR:PORT` or `udpout:HOST:PORT`.
+pub fn parse_connection(s: &str, local_port: Option<i64>) -> Result<Connection, String> {
+    let (scheme, rest) = s
+        .split_once(':')
+        .ok_or_else(|| "must be udpin:ADDRESS:PORT or udpout:ADDRESS:PORT".to_string())?;
+    let addr: std::net::SocketAddr = rest
+        .parse()
+        .map_err(|_| format!("{rest:?} is not ADDRESS:PORT (a numeric IP address and a port)"))?;
+    match scheme {
+        "udpin" => {
+            if local_port.is_some() {
+                return Err("local_port applies to udpout only (udpin binds the given port)".into());
+            }
+            Ok(Connection::UdpIn(addr))
+        }
+        "udpout" => Ok(Connection::UdpOut {
+            remote: addr,
+            local_port: local_port.unwrap_or(0).clamp(0, 65535) as u16,
+        }),
+        "tcpout" | "tcpin" | "serial" => Err(format!(
+            "{scheme} links are not supported yet; use udpin or udpout (a UDP bridge such as mavlink-router serves serial and TCP autopilots)"
+        )),
+        other => Err(format!("unknown link type {other:?}: use udpin or udpout")),
     }
 }
 

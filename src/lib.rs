@@ -7,6 +7,7 @@
 //! - [`config`]: TOML -> typed, validated `Config`; errors name file, key and why.
 //! - [`check`]: the derived values `formationd check` prints.
 //! - [`vehicle`]: one vehicle's guidance state machine (handshake, freshness, modes, engage, failsafes); sans-IO.
+//! - [`link`]: the tokio driver: UDP links to autopilots and peers, the control socket, the timer, shutdown.
 //! - [`daemon`]: the sans-IO core: own vehicles, peer table, centre and field at each tick.
 //! - [`simulate`]: the offline runner: the same field, particles, no sockets.
 //! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
@@ -19,6 +20,7 @@ pub mod config;
 pub mod daemon;
 pub mod field;
 pub mod frame;
+pub mod link;
 pub mod peers;
 pub mod peerwire;
 pub mod simulate;

@@ -1,0 +1,665 @@
+//! The tokio driver: UDP sockets to the autopilots and the peers, the
+//! control socket, the fixed-rate timer and shutdown. It only moves bytes
+//! and reads the clock; every decision is made in [`crate::daemon`] and
+//! [`crate::vehicle`].
+//!
+//! Incoming datagrams are decoded here (MAVLink 1 and 2); bytes that do not
+//! make a valid frame are counted and dropped, and a read error never ends a
+//! receive loop.
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MavHeader, MavlinkReader};
+use tokio::net::UdpSocket;
+use tokio::sync::{mpsc, oneshot};
+use tracing::{debug, info, warn};
+
+use crate::config::{Config, Connection, Flight};
+use crate::daemon::{CoreConfig, Daemon};
+use crate::frame::{FrameSource, GeoPoint};
+use crate::peers::PeerParams;
+use crate::peerwire::{self, PeerPolicy, Signer};
+use crate::vehicle::{Engage, Operator, Vehicle, VehicleConfig};
+
+/// What can stop the daemon before it flies.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The configuration has no `[daemon]`/`[[vehicle]]` part.
+    #[error("{0}: has no [[vehicle]] to fly (add [daemon] and [[vehicle]] blocks)")]
+    NotAFlight(String),
+    /// A socket could not be bound.
+    #[error("cannot bind {what} on {addr}: {source}")]
+    Bind {
+        /// Which socket.
+        what: String,
+        /// The address.
+        addr: String,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The peer signing key could not be loaded.
+    #[error("peer signing key: {0}")]
+    Key(#[from] peerwire::KeyError),
+    /// A parameter is out of range.
+    #[error("{0}")]
+    Params(String),
+}
+
+/// Options of `formationd run`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunOptions {
+    /// Compute and log setpoints, send none, change no mode.
+    pub dry_run: bool,
+}
+
+/// What a run measured (for the demo's report and the benchmarks).
+#[derive(Debug, Clone, Default)]
+pub struct RunReport {
+    /// When the formation first formed, seconds since start.
+    pub formed_at: Option<f64>,
+    /// Whether it was formed at the end.
+    pub formed_at_end: bool,
+    /// Vehicles (own) in the band at the end.
+    pub in_band: usize,
+    /// Own vehicles.
+    pub vehicles: usize,
+    /// Smallest pair distance while all were engaged, metres.
+    pub min_pair: Option<f64>,
+    /// Pair-ticks closer than dr_avoid.
+    pub close_pairs: u64,
+    /// Setpoints sent per vehicle per second.
+    pub setpoint_rate: f64,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Ticks that started more than one period late.
+    pub late_ticks: u64,
+    /// Tick lateness, milliseconds, p50 and p99.
+    pub lateness_ms: (f64, f64),
+    /// LOCAL_POSITION_NED arrival to the setpoint that used it leaving, ms, p50 and p99.
+    pub pos_to_setpoint_ms: (f64, f64),
+    /// Datagrams with no valid MAVLink frame, or undecodable frames.
+    pub bad_frames: u64,
+    /// Seconds run.
+    pub seconds: f64,
+}
+
+/// A request from the control socket.
+struct CtlRequest {
+    line: String,
+    reply: oneshot::Sender<String>,
+}
+
+enum Inbound {
+    Vehicle {
+        idx: usize,
+        from: SocketAddr,
+        bytes: Vec<u8>,
+        at: Instant,
+    },
+    Peer {
+        bytes: Vec<u8>,
+    },
+}
+
+struct Link {
+    socket: Arc<UdpSocket>,
+    remote: Option<SocketAddr>,
+    seq: u8,
+}
+
+fn unix_now() -> Duration {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
+}
+
+/// Decode every MAVLink frame of one datagram; returns how many bytes runs
+/// or frames were bad (0 for a clean datagram).
+pub fn decode_datagram(bytes: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)) -> u64 {
+    let mut reader = MavlinkReader::new(bytes);
+    let mut good = 0u64;
+    let mut bad = 0u64;
+    // A datagram holds at most a few dozen frames; the bound keeps a
+    // hostile one from costing more.
+    for _ in 0..256 {
+        match reader.read_any_message::<MavMessage>() {
+            Ok((h, m)) => {
+                good += 1;
+                sink(h, m);
+            }
+            Err(mavlink::error::MessageReadError::Io(_)) => break,
+            Err(mavlink::error::MessageReadError::Parse(_)) => bad += 1,
+        }
+    }
+    if good == 0 && !bytes.is_empty() && bad == 0 {
+        bad = 1;
+    }
+    bad
+}
+
+/// Build the per-vehicle state machines from the configuration.
+pub fn vehicle_configs(flight: &Flight, dry_run: bool) -> Vec<VehicleConfig> {
+    let origin = flight
+        .fleet_origin
+        .map(|o| GeoPoint {
+            lat_deg: o.lat,
+            lon_deg: o.lon,
+            alt_m: o.alt,
+        })
+        .unwrap_or(GeoPoint {
+            lat_deg: 0.0,
+            lon_deg: 0.0,
+            alt_m: 0.0,
+        });
+    let d = &flight.daemon;
+    flight
+        .vehicles
+        .iter()
+        .map(|v| VehicleConfig {
+            name: v.name.clone(),
+            sysid: v.sysid,
+            frame: match v.offset {
+                Some(o) => FrameSource::Configured(o),
+                None => FrameSource::GpsOrigin,
+            },
+            fleet_origin: origin,
+            engage: if d.engage_auto {
+                Engage::Auto
+            } else {
+                Engage::Manual
+            },
+            takeoff_alt: d.takeoff_alt,
+            climb_speed: d.climb_speed,
+            rate_hz: d.rate_hz,
+            position_timeout: Duration::from_secs_f64(d.position_timeout),
+            hold_after: Duration::from_secs_f64(d.hold_after),
+            link_timeout: Duration::from_secs_f64(d.link_timeout),
+            announce: matches!(v.connection, Connection::UdpOut { .. }),
+            dry_run,
+        })
+        .collect()
+}
+
+/// The core configuration from the file.
+pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkError> {
+    let f = &config.formation;
+    let mut peers = PeerParams::new(f.dr_avoid);
+    if let Some(p) = &flight.peers {
+        peers.peer_timeout = Duration::from_secs_f64(p.timeout);
+        peers.peer_forget = Duration::from_secs_f64(p.forget);
+        peers.obstacle_growth = p.obstacle_growth;
+        if let Some(r) = p.obstacle_radius_max {
+            peers.obstacle_radius_max = r;
+        }
+        if let Some(m) = p.max_speed {
+            peers.max_peer_speed = m;
+        }
+        peers.roster = p.roster.as_ref().map(|r| r.iter().copied().collect());
+    }
+    peers
+        .validate()
+        .map_err(|e| LinkError::Params(format!("{}: peers: {e}", config.source.display())))?;
+    let origin = flight.fleet_origin.map(|o| GeoPoint {
+        lat_deg: o.lat,
+        lon_deg: o.lon,
+        alt_m: o.alt,
+    });
+    Ok(CoreConfig {
+        formation: *f,
+        centre: config.centre.motion.clone(),
+        feedforward: config.centre.feedforward,
+        avoid_priority: f.avoid_priority.unwrap_or(true),
+        peers,
+        fleet_origin: origin.unwrap_or(GeoPoint {
+            lat_deg: 0.0,
+            lon_deg: 0.0,
+            alt_m: 0.0,
+        }),
+        share: flight.peers.is_some(),
+    })
+}
+
+async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
+    UdpSocket::bind(addr).await.map_err(|source| LinkError::Bind {
+        what,
+        addr: addr.to_string(),
+        source,
+    })
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    let k = ((v.len() - 1) as f64 * q).round() as usize;
+    v[k.min(v.len() - 1)]
+}
+
+/// A hook a caller (the demo, tests) can use to watch and stop a run.
+pub trait Watch: Send {
+    /// Called after every tick; return `true` to stop the run.
+    fn tick(&mut self, now: Duration, daemon: &Daemon) -> bool;
+}
+
+/// No watcher.
+pub struct NoWatch;
+
+impl Watch for NoWatch {
+    fn tick(&mut self, _now: Duration, _daemon: &Daemon) -> bool {
+        false
+    }
+}
+
+/// Fly `config` until `shutdown` resolves (or the watcher says stop).
+pub async fn run(
+    config: &Config,
+    opts: RunOptions,
+    shutdown: impl Future<Output = ()>,
+    mut watch: impl Watch,
+) -> Result<RunReport, LinkError> {
+    let flight = config
+        .flight
+        .as_ref()
+        .ok_or_else(|| LinkError::NotAFlight(config.source.display().to_string()))?;
+    let core = core_config(config, flight)?;
+    let vehicles: Vec<Vehicle> = vehicle_configs(flight, opts.dry_run)
+        .into_iter()
+        .map(Vehicle::new)
+        .collect();
+    let (policy, signer) = match flight.peers.as_ref().and_then(|p| p.key_file.as_ref()) {
+        Some(path) => {
+            let key = peerwire::load_key(path)?;
+            let link_id = flight.peers.as_ref().map(|p| p.link_id).unwrap_or(0);
+            (
+                PeerPolicy {
+                    key: Some(key),
+                    roster: core.peers.roster.clone(),
+                },
+                Some(Signer::new(key, link_id)),
+            )
+        }
+        None => (
+            PeerPolicy {
+                key: None,
+                roster: core.peers.roster.clone(),
+            },
+            None,
+        ),
+    };
+    let mut daemon = Daemon::new(core, vehicles, policy, signer)
+        .map_err(|e| LinkError::Params(format!("peers: {e}")))?;
+
+    let (tx, mut rx) = mpsc::channel::<Inbound>(4096);
+    let mut links = Vec::new();
+    for (idx, v) in flight.vehicles.iter().enumerate() {
+        let (addr, remote) = match v.connection {
+            Connection::UdpIn(a) => (a, None),
+            Connection::UdpOut { remote, local_port } => {
+                let ip: std::net::IpAddr = if remote.ip().is_loopback() {
+                    std::net::Ipv4Addr::LOCALHOST.into()
+                } else {
+                    std::net::Ipv4Addr::UNSPECIFIED.into()
+                };
+                (SocketAddr::new(ip, local_port), Some(remote))
+            }
+        };
+        let socket = Arc::new(bind(format!("the link of {}", v.name), addr).await?);
+        let rsock = socket.clone();
+        let txc = tx.clone();
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; 65536];
+            loop {
+                match rsock.recv_from(&mut buf).await {
+                    Ok((n, from)) => {
+                        let msg = Inbound::Vehicle {
+                            idx,
+                            from,
+                            bytes: buf[..n].to_vec(),
+                            at: Instant::now(),
+                        };
+                        if txc.send(msg).await.is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        // ICMP port unreachable and the like: note and go on.
+                        debug!("link {idx}: receive error {e}");
+                        tokio::time::sleep(Duration::from_millis(5)).await;
+                    }
+                }
+            }
+        });
+        links.push(Link {
+            socket,
+            remote,
+            seq: 0,
+        });
+    }
+    let mut peer_sock: Option<(Arc<UdpSocket>, Vec<SocketAddr>)> = None;
+    if let Some(p) = &flight.peers {
+        let s = Arc::new(bind("the peer socket".into(), p.listen).await?);
+        if p.send.iter().any(|a| match a.ip() {
+            std::net::IpAddr::V4(ip) => ip.is_broadcast() || ip.octets()[3] == 255,
+            _ => false,
+        }) {
+            let _ = s.set_broadcast(true);
+        }
+        let rs = s.clone();
+        let txc = tx.clone();
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; 65536];
+            loop {
+                match rs.recv_from(&mut buf).await {
+                    Ok((n, _)) => {
+                        if txc
+                            .send(Inbound::Peer {
+                                bytes: buf[..n].to_vec(),
+                            })
+                            .await
+                            .is_err()
+                        {
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        debug!("peer socket: receive error {e}");
+                        tokio::time::sleep(Duration::from_millis(5)).await;
+                    }
+                }
+            }
+        });
+        peer_sock = Some((s, p.send.clone()));
+    }
+    drop(tx);
+
+    let (ctl_tx, mut ctl_rx) = mpsc::channel::<CtlRequest>(16);
+    let _ctl_guard = match &flight.daemon.control_socket {
+        Some(path) => Some(start_control_socket(path.clone(), ctl_tx)?),
+        None => None,
+    };
+
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(1.0 / flight.daemon.rate_hz);
+    let mut timer = tokio::time::interval(period);
+    timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut next_deadline = start;
+    let status_every = Duration::from_secs_f64(flight.daemon.status_interval);
+    let mut last_status = start;
+    let mut lateness: Vec<f64> = Vec::new();
+    let mut latencies: Vec<f64> = Vec::new();
+    let mut last_pos_at: Vec<Option<Instant>> = vec![None; links.len()];
+    let mut report = RunReport {
+        vehicles: links.len(),
+        ..RunReport::default()
+    };
+    let mut setpoints_at_start = 0u64;
+    let mut shutting_down: Option<Instant> = None;
+    let mut auto_started = false;
+    tokio::pin!(shutdown);
+    let mut buf = Vec::with_capacity(300);
+
+    loop {
+        tokio::select! {
+            biased;
+            _ = &mut shutdown, if shutting_down.is_none() => {
+                info!("shutting down: holding engaged vehicles");
+                let now = start.elapsed();
+                daemon.begin_shutdown(now);
+                shutting_down = Some(Instant::now());
+                flush(&mut daemon, &mut links, &mut buf);
+            }
+            Some(msg) = rx.recv() => {
+                let now = start.elapsed();
+                match msg {
+                    Inbound::Vehicle { idx, from, bytes, at } => {
+                        if let Some(link) = links.get_mut(idx) {
+                            if link.remote.is_none() || matches!(flight.vehicles[idx].connection, Connection::UdpIn(_)) {
+                                link.remote = Some(from);
+                            }
+                        }
+                        let mut msgs = Vec::new();
+                        let bad = decode_datagram(&bytes, |h, m| msgs.push((h, m)));
+                        report.bad_frames += bad;
+                        for (h, m) in msgs {
+                            if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
+                                last_pos_at[idx] = Some(at);
+                            }
+                            daemon.handle_vehicle_message(now, idx, &h, &m);
+                        }
+                    }
+                    Inbound::Peer { bytes } => {
+                        daemon.handle_peer_datagram(now, unix_now(), &bytes);
+                    }
+                }
+            }
+            Some(req) = ctl_rx.recv() => {
+                let now = start.elapsed();
+                let answer = control(&mut daemon, now, &req.line);
+                let _ = req.reply.send(answer);
+            }
+            _ = timer.tick() => {
+                let tick_start = Instant::now();
+                let late = tick_start.saturating_duration_since(next_deadline);
+                if next_deadline > start || report.ticks > 0 {
+                    lateness.push(late.as_secs_f64() * 1e3);
+                    if late > period {
+                        report.late_ticks += 1;
+                    }
+                }
+                next_deadline = tick_start.max(next_deadline) + period;
+                let now = start.elapsed();
+                if !auto_started && flight.daemon.engage_auto && !opts.dry_run {
+                    daemon.start_auto(now);
+                    auto_started = true;
+                }
+                daemon.handle_tick(now, unix_now());
+                report.ticks += 1;
+                flush(&mut daemon, &mut links, &mut buf);
+                let sent = Instant::now();
+                for (i, at) in last_pos_at.iter_mut().enumerate() {
+                    if let Some(a) = at.take() {
+                        if daemon.vehicles()[i].engaged() {
+                            latencies.push(sent.saturating_duration_since(a).as_secs_f64() * 1e3);
+                        }
+                    }
+                }
+                if let Some((sock, dests)) = &peer_sock {
+                    while let Some(d) = daemon.poll_peer_datagram() {
+                        for a in dests {
+                            let _ = sock.try_send_to(&d, *a);
+                        }
+                    }
+                }
+                if tick_start.duration_since(last_status) >= status_every {
+                    last_status = tick_start;
+                    for s in daemon.status(now) {
+                        info!(
+                            "status {}: link {:?}, mode {}, {}, phase {:?}, battery {}, setpoints {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
+                            s.name, s.link, s.mode,
+                            if s.armed { "armed" } else { "disarmed" },
+                            s.phase,
+                            s.battery.map(|b| format!("{b}%")).unwrap_or_else(|| "-".into()),
+                            s.counters.setpoints, s.counters.stale_ticks, s.counters.ignored,
+                            s.counters.rejected_positions, s.counters.refusals,
+                        );
+                    }
+                    let w = daemon.wire_stats();
+                    info!("peers: {} known, {} accepted, {} rejected; bad frames from autopilots {}", daemon.peers().len(), w.accepted, w.rejected(), report.bad_frames);
+                }
+                if report.formed_at.is_none() {
+                    if let Some(t) = daemon.formed_at() {
+                        report.formed_at = Some(t.as_secs_f64());
+                        setpoints_at_start = total_setpoints(&daemon);
+                    }
+                }
+                if shutting_down.is_none() && watch.tick(now, &daemon) {
+                    info!("run complete: holding engaged vehicles");
+                    daemon.begin_shutdown(now);
+                    shutting_down = Some(Instant::now());
+                }
+                if let Some(t0) = shutting_down {
+                    if daemon.shutdown_settled() || t0.elapsed() > Duration::from_secs(3) {
+                        if !daemon.shutdown_settled() {
+                            warn!("shutdown: not every hold was acknowledged within 3 s");
+                        }
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    let end = start.elapsed();
+    report.seconds = end.as_secs_f64();
+    report.formed_at_end = daemon.formed();
+    let stats = daemon.stats();
+    report.min_pair = stats.min_pair;
+    report.close_pairs = stats.close_pairs;
+    let since = report.formed_at.unwrap_or(0.0);
+    let span = (report.seconds - since).max(1e-3);
+    let sent = total_setpoints(&daemon).saturating_sub(setpoints_at_start);
+    report.setpoint_rate = sent as f64 / span / links.len().max(1) as f64;
+    report.lateness_ms = (percentile(&mut lateness, 0.5), percentile(&mut lateness, 0.99));
+    report.pos_to_setpoint_ms = (
+        percentile(&mut latencies, 0.5),
+        percentile(&mut latencies, 0.99),
+    );
+    let f = &config.formation;
+    let (c, _) = daemon.centre(end, unix_now());
+    report.in_band = daemon
+        .vehicles()
+        .iter()
+        .filter_map(|v| v.fleet_position(end))
+        .filter(|p| f.shape.in_band(f.shape.weighted_distance(&(p - c))))
+        .count();
+    Ok(report)
+}
+
+fn total_setpoints(d: &Daemon) -> u64 {
+    d.vehicles().iter().map(|v| v.counters().setpoints).sum()
+}
+
+fn flush(daemon: &mut Daemon, links: &mut [Link], buf: &mut Vec<u8>) {
+    for (i, link) in links.iter_mut().enumerate() {
+        while let Some((mut h, m)) = daemon.poll_vehicle_transmit(i) {
+            let Some(remote) = link.remote else {
+                // udpin before the autopilot spoke: nothing can be sent (SPEC 3.5).
+                continue;
+            };
+            h.sequence = link.seq;
+            link.seq = link.seq.wrapping_add(1);
+            buf.clear();
+            if mavlink::write_v2_msg(buf, h, &m).is_ok() {
+                if let Err(e) = link.socket.try_send_to(buf, remote) {
+                    debug!("link {i}: send failed: {e}");
+                }
+            }
+        }
+    }
+}
+
+/// Answer one control-socket line.
+fn control(daemon: &mut Daemon, now: Duration, line: &str) -> String {
+    let mut words = line.split_whitespace();
+    let cmd = words.next().unwrap_or("");
+    let target = words.next();
+    let index = match target {
+        None => None,
+        Some(name) => match daemon
+            .vehicles()
+            .iter()
+            .position(|v| v.config().name == name || v.sysid().to_string() == name)
+        {
+            Some(i) => Some(i),
+            None => return format!("error: no vehicle {name:?}\n"),
+        },
+    };
+    let op = match cmd {
+        "status" => {
+            let mut out = String::new();
+            for s in daemon.status(now) {
+                out += &format!(
+                    "{} sysid {} {} link {:?} mode {} {} phase {:?} position {}\n",
+                    s.name,
+                    s.sysid,
+                    s.autopilot.map(|a| a.name()).unwrap_or("-"),
+                    s.link,
+                    s.mode,
+                    if s.armed { "armed" } else { "disarmed" },
+                    s.phase,
+                    s.position
+                        .map(|p| format!("n {:.2} e {:.2} alt {:.2}", p.x, p.y, -p.z))
+                        .unwrap_or_else(|| "-".into())
+                );
+            }
+            out += &format!("formed: {}\n", daemon.formed());
+            return out;
+        }
+        "hold" => Operator::Hold,
+        "land" => Operator::Land,
+        "resume" => Operator::Resume,
+        other => return format!("error: unknown command {other:?} (status, hold, land, resume)\n"),
+    };
+    daemon.operator(now, index, op);
+    format!("ok: {cmd} {}\n", target.unwrap_or("all"))
+}
+
+/// Removes the control socket file when dropped.
+pub struct SocketGuard(PathBuf);
+
+impl Drop for SocketGuard {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+fn start_control_socket(
+    path: PathBuf,
+    tx: mpsc::Sender<CtlRequest>,
+) -> Result<SocketGuard, LinkError> {
+    use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+    let _ = std::fs::remove_file(&path);
+    let listener = tokio::net::UnixListener::bind(&path).map_err(|source| LinkError::Bind {
+        what: "the control socket".into(),
+        addr: path.display().to_string(),
+        source,
+    })?;
+    tokio::spawn(async move {
+        loop {
+            let Ok((stream, _)) = listener.accept().await else {
+                continue;
+            };
+            let tx = tx.clone();
+            tokio::spawn(async move {
+                let (r, mut w) = stream.into_split();
+                let mut lines = BufReader::new(r).lines();
+                if let Ok(Some(line)) = lines.next_line().await {
+                    let (reply, rx) = oneshot::channel();
+                    if tx.send(CtlRequest { line, reply }).await.is_ok() {
+                        if let Ok(answer) = rx.await {
+                            let _ = w.write_all(answer.as_bytes()).await;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    Ok(SocketGuard(path))
+}
+
+/// `formationd ctl`: send one command line to a running daemon's control
+/// socket and return its answer.
+pub async fn ctl(socket: &std::path::Path, line: &str) -> std::io::Result<String> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::UnixStream::connect(socket).await?;
+    s.write_all(format!("{line}\n").as_bytes()).await?;
+    s.shutdown().await?;
+    let mut out = String::new();
+    s.read_to_string(&mut out).await?;
+    Ok(out)
+}
