@@ -185,7 +185,8 @@ impl Projection {
                 let dlon_e7 = wrap_deg_180(point.lon_deg - origin.lon_deg) * 1e7;
                 let mean_lat = 0.5 * (point.lat_deg + origin.lat_deg);
                 let north = dlat_e7 * ARDUPILOT_SCALING_M_PER_E7;
-                let east = dlon_e7 * ARDUPILOT_SCALING_M_PER_E7 * ardupilot_longitude_scale(mean_lat);
+                let east =
+                    dlon_e7 * ARDUPILOT_SCALING_M_PER_E7 * ardupilot_longitude_scale(mean_lat);
                 Vector3::new(north, east, down)
             }
         }
@@ -207,8 +208,9 @@ impl Projection {
                     let lat0 = origin.lat_deg.to_radians();
                     let (sin_lat0, cos_lat0) = lat0.sin_cos();
                     let (sin_c, cos_c) = c.sin_cos();
-                    let lat =
-                        (cos_c * sin_lat0 + x * sin_c * cos_lat0 / c).clamp(-1.0, 1.0).asin();
+                    let lat = (cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+                        .clamp(-1.0, 1.0)
+                        .asin();
                     let dlon = (y * sin_c).atan2(c * cos_lat0 * cos_c - x * sin_lat0 * sin_c);
                     GeoPoint {
                         lat_deg: lat.to_degrees(),

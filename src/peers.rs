@@ -407,7 +407,12 @@ impl PeerTable {
         if self.own.contains(&sysid) {
             return self.reject(RejectReason::OwnVehicle);
         }
-        let on_roster = sysid != 0 && self.params.roster.as_ref().is_none_or(|r| r.contains(&sysid));
+        let on_roster = sysid != 0
+            && self
+                .params
+                .roster
+                .as_ref()
+                .is_none_or(|r| r.contains(&sysid));
         if !on_roster {
             return self.reject(RejectReason::OffRoster);
         }
@@ -442,9 +447,9 @@ impl PeerTable {
         };
         let allowed = self.params.max_peer_speed * dt.as_secs_f64() + self.params.jump_tolerance;
         let moved = (pos - peer.pos).norm();
-        // `!(moved <= allowed)` also refuses a NaN distance, though the
-        // finite checks above make one impossible.
-        if !(moved <= allowed) {
+        // A NaN distance is refused too, though the finite checks above
+        // make one impossible.
+        if moved.is_nan() || moved > allowed {
             return self.reject(RejectReason::TooFast);
         }
         let was_silent = peer.liveness == Liveness::Silent;
@@ -499,8 +504,8 @@ impl PeerTable {
                         silent_for: age,
                     });
                 }
-                let radius = (p.dr_avoid + p.obstacle_growth * age.as_secs_f64())
-                    .min(p.obstacle_radius_max);
+                let radius =
+                    (p.dr_avoid + p.obstacle_growth * age.as_secs_f64()).min(p.obstacle_radius_max);
                 snap.obstacles.push(Obstacle {
                     id,
                     pos: peer.pos,

@@ -135,21 +135,35 @@ pub enum EncodeError {
     },
 }
 
-/// Appends one peer frame for vehicle `sysid` to `out`: its fleet-frame
-/// position `pos` (NED metres) and velocity `vel` (NED m/s),
-/// `time_boot_ms` (ms since the sending daemon started), MAVLink sequence
-/// number `seq`, signed with `signer` at wall-clock time `now_unix` (time
-/// since the Unix epoch; unused without a signer).
+/// One vehicle's state as a daemon shares it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeerMessage {
+    /// The vehicle's MAVLink system id (1..=255).
+    pub sysid: u8,
+    /// Milliseconds since the sending daemon started.
+    pub time_boot_ms: u32,
+    /// Position, fleet frame, NED metres.
+    pub pos: Vector3<f64>,
+    /// Velocity, fleet frame, NED m/s.
+    pub vel: Vector3<f64>,
+}
+
+/// Appends one peer frame for `msg` to `out`, with MAVLink sequence number
+/// `seq`, signed with `signer` at wall-clock time `now_unix` (time since the
+/// Unix epoch; unused without a signer).
 pub fn encode_into(
     out: &mut Vec<u8>,
-    sysid: u8,
-    time_boot_ms: u32,
-    pos: &Vector3<f64>,
-    vel: &Vector3<f64>,
+    msg: &PeerMessage,
     seq: u8,
     signer: Option<&mut Signer>,
     now_unix: Duration,
 ) -> Result<(), EncodeError> {
+    let PeerMessage {
+        sysid,
+        time_boot_ms,
+        pos,
+        vel,
+    } = *msg;
     if sysid == 0 {
         return Err(EncodeError::InvalidSysid);
     }
@@ -204,16 +218,13 @@ pub fn encode_into(
 /// One peer frame as a new buffer (see [`encode_into`]); formationd sends
 /// each frame in its own UDP datagram.
 pub fn encode(
-    sysid: u8,
-    time_boot_ms: u32,
-    pos: &Vector3<f64>,
-    vel: &Vector3<f64>,
+    msg: &PeerMessage,
     seq: u8,
     signer: Option<&mut Signer>,
     now_unix: Duration,
 ) -> Result<Vec<u8>, EncodeError> {
     let mut out = Vec::with_capacity(64);
-    encode_into(&mut out, sysid, time_boot_ms, pos, vel, seq, signer, now_unix)?;
+    encode_into(&mut out, msg, seq, signer, now_unix)?;
     Ok(out)
 }
 
@@ -478,7 +489,10 @@ pub fn decode(
                     out.push(Err(Reject::Malformed));
                     in_bad_run = true;
                 }
-                i += 1 + rest[1..].iter().position(|&b| b == STX_V2).unwrap_or(rest.len() - 1);
+                i += 1 + rest[1..]
+                    .iter()
+                    .position(|&b| b == STX_V2)
+                    .unwrap_or(rest.len() - 1);
                 continue;
             }
         };
@@ -496,7 +510,10 @@ pub fn decode(
                     out.push(Err(Reject::BadCrc));
                     in_bad_run = true;
                 }
-                i += 1 + rest[1..].iter().position(|&b| b == STX_V2).unwrap_or(rest.len() - 1);
+                i += 1 + rest[1..]
+                    .iter()
+                    .position(|&b| b == STX_V2)
+                    .unwrap_or(rest.len() - 1);
             }
         }
     }
@@ -704,6 +721,25 @@ mod tests {
 
     const T0: Duration = Duration::from_secs(1_760_000_000);
 
+    /// `encode` with the message's fields spelled out.
+    fn enc(
+        sysid: u8,
+        time_boot_ms: u32,
+        pos: &Vector3<f64>,
+        vel: &Vector3<f64>,
+        seq: u8,
+        signer: Option<&mut Signer>,
+        now_unix: Duration,
+    ) -> Result<Vec<u8>, EncodeError> {
+        let msg = PeerMessage {
+            sysid,
+            time_boot_ms,
+            pos: *pos,
+            vel: *vel,
+        };
+        encode(&msg, seq, signer, now_unix)
+    }
+
     fn key() -> [u8; 32] {
         let mut k = [0u8; 32];
         for (i, b) in k.iter_mut().enumerate() {
@@ -714,14 +750,19 @@ mod tests {
 
     #[test]
     fn signing_timestamp_units_and_epoch() {
-        assert_eq!(signing_timestamp(Duration::from_secs(SIGNING_EPOCH_UNIX_S)), 0);
+        assert_eq!(
+            signing_timestamp(Duration::from_secs(SIGNING_EPOCH_UNIX_S)),
+            0
+        );
         assert_eq!(signing_timestamp(Duration::from_secs(1)), 0);
         assert_eq!(
             signing_timestamp(Duration::from_secs(SIGNING_EPOCH_UNIX_S + 1)),
             100_000
         );
         assert_eq!(
-            signing_timestamp(Duration::from_secs(SIGNING_EPOCH_UNIX_S) + Duration::from_micros(25)),
+            signing_timestamp(
+                Duration::from_secs(SIGNING_EPOCH_UNIX_S) + Duration::from_micros(25)
+            ),
             2
         );
     }
@@ -740,7 +781,7 @@ mod tests {
     fn unsigned_roundtrip() {
         let pos = Vector3::new(1.5, -2.25, -10.0);
         let vel = Vector3::new(0.5, 0.0, -1.0);
-        let bytes = encode(7, 1234, &pos, &vel, 9, None, T0).unwrap();
+        let bytes = enc(7, 1234, &pos, &vel, 9, None, T0).unwrap();
         assert_eq!(bytes[0], STX_V2);
         let out = decode(&bytes, &PeerPolicy::default(), &mut ReplayGuard::new(), T0);
         assert_eq!(
@@ -759,15 +800,15 @@ mod tests {
     fn encode_refuses_bad_input() {
         let z = Vector3::zeros();
         assert_eq!(
-            encode(0, 0, &z, &z, 0, None, T0),
+            enc(0, 0, &z, &z, 0, None, T0),
             Err(EncodeError::InvalidSysid)
         );
         assert!(matches!(
-            encode(1, 0, &Vector3::new(f64::NAN, 0.0, 0.0), &z, 0, None, T0),
+            enc(1, 0, &Vector3::new(f64::NAN, 0.0, 0.0), &z, 0, None, T0),
             Err(EncodeError::NonFinite { .. })
         ));
         assert!(matches!(
-            encode(1, 0, &z, &Vector3::new(0.0, 1e300, 0.0), 0, None, T0),
+            enc(1, 0, &z, &Vector3::new(0.0, 1e300, 0.0), 0, None, T0),
             Err(EncodeError::NonFinite { .. })
         ));
     }

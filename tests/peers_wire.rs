@@ -7,8 +7,9 @@ use std::collections::BTreeSet;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use formationd::peerwire::{
-    decode, encode, encode_into, load_key, signing_timestamp, KeyError, PeerPolicy, PeerReport,
-    Reject, ReplayGuard, Signer, WireStats, NEW_STREAM_WINDOW, PEER_COMPONENT_ID,
+    decode, encode, encode_into, load_key, signing_timestamp, EncodeError, KeyError, PeerMessage,
+    PeerPolicy, PeerReport, Reject, ReplayGuard, Signer, WireStats, NEW_STREAM_WINDOW,
+    PEER_COMPONENT_ID,
 };
 use mavlink::dialects::common::{
     MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
@@ -61,15 +62,20 @@ fn header(sysid: u8, compid: u8) -> MavHeader {
 }
 
 fn signed(sysid: u8, pos: Vector3<f64>, signer: &mut Signer, now: Duration) -> Vec<u8> {
-    encode(sysid, 100, &pos, &Vector3::zeros(), 0, Some(signer), now).unwrap()
+    enc(sysid, 100, &pos, &Vector3::zeros(), 0, Some(signer), now).unwrap()
 }
 
 #[test]
 fn frames_signed_by_rust_mavlink_are_accepted() {
     let sd = SigningData::from_config(SigningConfig::new(KEY, 9, true, false));
     let mut buf = Vec::new();
-    write_v2_msg_signed(&mut buf, header(5, PEER_COMPONENT_ID), &lpn(1.5, -2.0, -7.25), Some(&sd))
-        .unwrap();
+    write_v2_msg_signed(
+        &mut buf,
+        header(5, PEER_COMPONENT_ID),
+        &lpn(1.5, -2.0, -7.25),
+        Some(&sd),
+    )
+    .unwrap();
     let mut guard = ReplayGuard::new();
     let out = decode(&buf, &keyed(), &mut guard, wall_now());
     assert_eq!(
@@ -93,7 +99,7 @@ fn frames_signed_by_rust_mavlink_are_accepted() {
 #[test]
 fn frames_signed_here_are_accepted_by_rust_mavlink_and_refused_with_another_key() {
     let mut signer = Signer::new(KEY, 4);
-    let bytes = encode(
+    let bytes = enc(
         12,
         777,
         &Vector3::new(10.0, 20.0, -30.0),
@@ -113,7 +119,10 @@ fn frames_signed_here_are_accepted_by_rust_mavlink_and_refused_with_another_key(
     let MavMessage::LOCAL_POSITION_NED(d) = msg else {
         panic!("not LOCAL_POSITION_NED: {msg:?}")
     };
-    assert_eq!((d.time_boot_ms, d.x, d.y, d.z, d.vx, d.vy, d.vz), (777, 10.0, 20.0, -30.0, 1.0, 2.0, 3.0));
+    assert_eq!(
+        (d.time_boot_ms, d.x, d.y, d.z, d.vx, d.vy, d.vz),
+        (777, 10.0, 20.0, -30.0, 1.0, 2.0, 3.0)
+    );
 
     let mut other = KEY;
     other[0] ^= 1;
@@ -133,7 +142,16 @@ fn signature_is_sha256_of_key_and_frame_per_the_mavlink_spec() {
     // Signed frame: 10 header + payload + 2 CRC + 1 link id + 6 timestamp + 6 signature.
     assert_eq!(bytes[2] & 1, 1, "IFLAG_SIGNED");
     assert_eq!(bytes[n - 13], 77, "link id");
-    let ts = u64::from_le_bytes([bytes[n - 12], bytes[n - 11], bytes[n - 10], bytes[n - 9], bytes[n - 8], bytes[n - 7], 0, 0]);
+    let ts = u64::from_le_bytes([
+        bytes[n - 12],
+        bytes[n - 11],
+        bytes[n - 10],
+        bytes[n - 9],
+        bytes[n - 8],
+        bytes[n - 7],
+        0,
+        0,
+    ]);
     assert_eq!(ts, signing_timestamp(T0));
     // signature = first 48 bits of SHA-256(secret_key + header + payload + CRC + link_id + timestamp)
     let mut h = Sha256::new();
@@ -145,15 +163,45 @@ fn signature_is_sha256_of_key_and_frame_per_the_mavlink_spec() {
 
 #[test]
 fn unsigned_frames_are_refused_when_keyed_and_accepted_otherwise() {
-    let bytes = encode(3, 1, &Vector3::new(1.0, 2.0, 3.0), &Vector3::zeros(), 0, None, T0).unwrap();
+    let bytes = enc(
+        3,
+        1,
+        &Vector3::new(1.0, 2.0, 3.0),
+        &Vector3::zeros(),
+        0,
+        None,
+        T0,
+    )
+    .unwrap();
     let mut g = ReplayGuard::new();
-    assert_eq!(decode(&bytes, &keyed(), &mut g, T0), vec![Err(Reject::Unsigned { sysid: 3 })]);
+    assert_eq!(
+        decode(&bytes, &keyed(), &mut g, T0),
+        vec![Err(Reject::Unsigned { sysid: 3 })]
+    );
     let out = decode(&bytes, &PeerPolicy::default(), &mut g, T0);
-    assert!(matches!(out[..], [Ok(PeerReport { sysid: 3, verified: false, .. })]));
+    assert!(matches!(
+        out[..],
+        [Ok(PeerReport {
+            sysid: 3,
+            verified: false,
+            ..
+        })]
+    ));
     // A signed frame is accepted (unverified) by a receiver without a key.
     let mut s = Signer::new(KEY, 1);
-    let out = decode(&signed(3, Vector3::zeros(), &mut s, T0), &PeerPolicy::default(), &mut g, T0);
-    assert!(matches!(out[..], [Ok(PeerReport { verified: false, .. })]));
+    let out = decode(
+        &signed(3, Vector3::zeros(), &mut s, T0),
+        &PeerPolicy::default(),
+        &mut g,
+        T0,
+    );
+    assert!(matches!(
+        out[..],
+        [Ok(PeerReport {
+            verified: false,
+            ..
+        })]
+    ));
 }
 
 #[test]
@@ -163,12 +211,18 @@ fn wrong_key_and_tampered_signature_are_bad_signatures() {
     let mut s = Signer::new(other, 1);
     let mut g = ReplayGuard::new();
     let bytes = signed(8, Vector3::zeros(), &mut s, T0);
-    assert_eq!(decode(&bytes, &keyed(), &mut g, T0), vec![Err(Reject::BadSignature { sysid: 8 })]);
+    assert_eq!(
+        decode(&bytes, &keyed(), &mut g, T0),
+        vec![Err(Reject::BadSignature { sysid: 8 })]
+    );
     let mut s = Signer::new(KEY, 1);
     let mut bytes = signed(8, Vector3::zeros(), &mut s, T0);
     let n = bytes.len();
     bytes[n - 1] ^= 1;
-    assert_eq!(decode(&bytes, &keyed(), &mut g, T0), vec![Err(Reject::BadSignature { sysid: 8 })]);
+    assert_eq!(
+        decode(&bytes, &keyed(), &mut g, T0),
+        vec![Err(Reject::BadSignature { sysid: 8 })]
+    );
     // A bad signature does not advance the stream: the genuine frame with
     // the same timestamp is still accepted afterwards.
     bytes[n - 1] ^= 1;
@@ -184,12 +238,26 @@ fn replays_and_old_timestamps_are_refused() {
     assert!(decode(&first, &keyed(), &mut g, T0)[0].is_ok());
     assert!(decode(&second, &keyed(), &mut g, T0)[0].is_ok());
     // The same bytes again, and an older frame after a newer one.
-    assert_eq!(decode(&second, &keyed(), &mut g, T0), vec![Err(Reject::Replayed { sysid: 4 })]);
-    assert_eq!(decode(&first, &keyed(), &mut g, T0), vec![Err(Reject::Replayed { sysid: 4 })]);
+    assert_eq!(
+        decode(&second, &keyed(), &mut g, T0),
+        vec![Err(Reject::Replayed { sysid: 4 })]
+    );
+    assert_eq!(
+        decode(&first, &keyed(), &mut g, T0),
+        vec![Err(Reject::Replayed { sysid: 4 })]
+    );
     // A new stream (another link id) more than a minute behind our clock.
     let mut late = Signer::new(KEY, 3);
-    let old = signed(4, Vector3::zeros(), &mut late, T0 - NEW_STREAM_WINDOW - Duration::from_secs(1));
-    assert_eq!(decode(&old, &keyed(), &mut g, T0), vec![Err(Reject::StaleTimestamp { sysid: 4 })]);
+    let old = signed(
+        4,
+        Vector3::zeros(),
+        &mut late,
+        T0 - NEW_STREAM_WINDOW - Duration::from_secs(1),
+    );
+    assert_eq!(
+        decode(&old, &keyed(), &mut g, T0),
+        vec![Err(Reject::StaleTimestamp { sysid: 4 })]
+    );
     // Within the minute it opens a stream.
     let mut ok = Signer::new(KEY, 5);
     let recent = signed(4, Vector3::zeros(), &mut ok, T0 - Duration::from_secs(30));
@@ -203,9 +271,12 @@ fn roster_component_and_message_id_are_enforced() {
         roster: Some(BTreeSet::from([1, 2, 3])),
     };
     let mut g = ReplayGuard::new();
-    let off = encode(9, 1, &Vector3::zeros(), &Vector3::zeros(), 0, None, T0).unwrap();
-    assert_eq!(decode(&off, &pol, &mut g, T0), vec![Err(Reject::OffRoster { sysid: 9 })]);
-    let on = encode(2, 1, &Vector3::zeros(), &Vector3::zeros(), 0, None, T0).unwrap();
+    let off = enc(9, 1, &Vector3::zeros(), &Vector3::zeros(), 0, None, T0).unwrap();
+    assert_eq!(
+        decode(&off, &pol, &mut g, T0),
+        vec![Err(Reject::OffRoster { sysid: 9 })]
+    );
+    let on = enc(2, 1, &Vector3::zeros(), &Vector3::zeros(), 0, None, T0).unwrap();
     assert!(decode(&on, &pol, &mut g, T0)[0].is_ok());
 
     // LOCAL_POSITION_NED from the autopilot (component 1) is not a peer frame.
@@ -213,7 +284,10 @@ fn roster_component_and_message_id_are_enforced() {
     raw.serialize_message(header(2, 1), &lpn(0.0, 0.0, 0.0));
     assert_eq!(
         decode(raw.raw_bytes(), &pol, &mut g, T0),
-        vec![Err(Reject::NotPeerMessage { msgid: 32, compid: 1 })]
+        vec![Err(Reject::NotPeerMessage {
+            msgid: 32,
+            compid: 1
+        })]
     );
     // Nor is a HEARTBEAT from component 191.
     let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
@@ -228,7 +302,10 @@ fn roster_component_and_message_id_are_enforced() {
     raw.serialize_message(header(2, PEER_COMPONENT_ID), &hb);
     assert_eq!(
         decode(raw.raw_bytes(), &pol, &mut g, T0),
-        vec![Err(Reject::NotPeerMessage { msgid: 0, compid: PEER_COMPONENT_ID })]
+        vec![Err(Reject::NotPeerMessage {
+            msgid: 0,
+            compid: PEER_COMPONENT_ID
+        })]
     );
     // System id 0 is never a vehicle, roster or not.
     let mut raw = MAVLinkV2MessageRaw::new();
@@ -252,21 +329,42 @@ fn non_finite_fields_are_refused_even_when_correctly_signed() {
     }
     let sd = SigningData::from_config(SigningConfig::new(KEY, 9, true, false));
     let mut buf = Vec::new();
-    write_v2_msg_signed(&mut buf, header(6, PEER_COMPONENT_ID), &lpn(f32::NAN, 0.0, 0.0), Some(&sd)).unwrap();
-    assert_eq!(decode(&buf, &keyed(), &mut g, wall_now()), vec![Err(Reject::NonFinite { sysid: 6 })]);
+    write_v2_msg_signed(
+        &mut buf,
+        header(6, PEER_COMPONENT_ID),
+        &lpn(f32::NAN, 0.0, 0.0),
+        Some(&sd),
+    )
+    .unwrap();
+    assert_eq!(
+        decode(&buf, &keyed(), &mut g, wall_now()),
+        vec![Err(Reject::NonFinite { sysid: 6 })]
+    );
 }
 
 #[test]
 fn corrupted_truncated_and_foreign_bytes_are_counted_once_per_run() {
     let mut g = ReplayGuard::new();
     let pol = PeerPolicy::default();
-    let good = encode(1, 1, &Vector3::new(1.0, 1.0, 1.0), &Vector3::zeros(), 0, None, T0).unwrap();
+    let good = enc(
+        1,
+        1,
+        &Vector3::new(1.0, 1.0, 1.0),
+        &Vector3::zeros(),
+        0,
+        None,
+        T0,
+    )
+    .unwrap();
     // A flipped payload bit fails the CRC.
     let mut bad = good.clone();
     bad[12] ^= 0x10;
     assert_eq!(decode(&bad, &pol, &mut g, T0), vec![Err(Reject::BadCrc)]);
     // Truncated.
-    assert_eq!(decode(&good[..good.len() - 1], &pol, &mut g, T0), vec![Err(Reject::Malformed)]);
+    assert_eq!(
+        decode(&good[..good.len() - 1], &pol, &mut g, T0),
+        vec![Err(Reject::Malformed)]
+    );
     // Empty datagram: nothing at all.
     assert_eq!(decode(&[], &pol, &mut g, T0), vec![]);
     // MAVLink 1 frames are not part of the exchange.
@@ -275,12 +373,27 @@ fn corrupted_truncated_and_foreign_bytes_are_counted_once_per_run() {
     // Unknown incompatibility flags (here 32-bit system ids, 0x02).
     let mut flagged = good.clone();
     flagged[2] = 0x02;
-    assert_eq!(decode(&flagged, &pol, &mut g, T0), vec![Err(Reject::Malformed)]);
+    assert_eq!(
+        decode(&flagged, &pol, &mut g, T0),
+        vec![Err(Reject::Malformed)]
+    );
     // Several frames in one datagram, with garbage between them.
     let mut dgram = good.clone();
     dgram.extend_from_slice(&[0x00, 0xFD, 0xFD, 0x42, 0x99]);
-    encode_into(&mut dgram, 2, 1, &Vector3::new(2.0, 2.0, 2.0), &Vector3::zeros(), 1, None, T0).unwrap();
-    encode_into(&mut dgram, 3, 1, &Vector3::new(3.0, 3.0, 3.0), &Vector3::zeros(), 2, None, T0).unwrap();
+    let msg = PeerMessage {
+        sysid: 2,
+        time_boot_ms: 1,
+        pos: Vector3::new(2.0, 2.0, 2.0),
+        vel: Vector3::zeros(),
+    };
+    encode_into(&mut dgram, &msg, 1, None, T0).unwrap();
+    let msg = PeerMessage {
+        sysid: 3,
+        time_boot_ms: 1,
+        pos: Vector3::new(3.0, 3.0, 3.0),
+        vel: Vector3::zeros(),
+    };
+    encode_into(&mut dgram, &msg, 2, None, T0).unwrap();
     let out = decode(&dgram, &pol, &mut g, T0);
     let ids: Vec<Result<u8, Reject>> = out.iter().map(|r| r.map(|p| p.sysid)).collect();
     assert_eq!(ids, vec![Ok(1), Err(Reject::Malformed), Ok(2), Ok(3)]);
@@ -288,7 +401,10 @@ fn corrupted_truncated_and_foreign_bytes_are_counted_once_per_run() {
     for r in &out {
         stats.record(r);
     }
-    assert_eq!((stats.accepted, stats.malformed, stats.rejected()), (3, 1, 1));
+    assert_eq!(
+        (stats.accepted, stats.malformed, stats.rejected()),
+        (3, 1, 1)
+    );
 }
 
 fn raw_of(bytes: &[u8]) -> MAVLinkV2MessageRaw {
@@ -321,9 +437,15 @@ fn key_files_hex_raw_permissions_and_errors() {
 
     let p3 = write_key_file("open", hex.as_bytes(), 0o644);
     let err = load_key(&p3).unwrap_err();
-    assert!(matches!(err, KeyError::Permissions { mode: 0o644, .. }), "{err:?}");
+    assert!(
+        matches!(err, KeyError::Permissions { mode: 0o644, .. }),
+        "{err:?}"
+    );
     let msg = err.to_string();
-    assert!(msg.contains(&p3.display().to_string()) && msg.contains("0644"), "{msg}");
+    assert!(
+        msg.contains(&p3.display().to_string()) && msg.contains("0644"),
+        "{msg}"
+    );
 
     let p4 = write_key_file("short", b"0123abcd\n", 0o600);
     let err = load_key(&p4).unwrap_err();
@@ -361,11 +483,9 @@ proptest! {
         let i = at % bad.len();
         bad[i] ^= xor;
         let mut g = ReplayGuard::new();
-        for r in decode(&bad, &keyed(), &mut g, T0) {
-            if let Ok(r) = r {
-                // Only a change the hash does not cover could pass: none.
-                prop_assert!(false, "mutation at {} accepted: {:?}", i, r);
-            }
+        // Only a change the hash does not cover could pass: there is none.
+        for r in decode(&bad, &keyed(), &mut g, T0).into_iter().flatten() {
+            prop_assert!(false, "mutation at {} accepted: {:?}", i, r);
         }
     }
 
@@ -379,7 +499,7 @@ proptest! {
         let pos = Vector3::new(p.0, p.1, p.2);
         let vel = Vector3::new(v.0, v.1, v.2);
         let mut s = Signer::new(KEY, 1);
-        let bytes = encode(sysid, t, &pos, &vel, 0, sign.then_some(&mut s), T0).unwrap();
+        let bytes = enc(sysid, t, &pos, &vel, 0, sign.then_some(&mut s), T0).unwrap();
         let pol = if sign { keyed() } else { PeerPolicy::default() };
         let out = decode(&bytes, &pol, &mut ReplayGuard::new(), T0);
         prop_assert_eq!(out.len(), 1);
@@ -388,4 +508,23 @@ proptest! {
         // f32 on the wire: relative precision 6e-8, at 10 km about 0.5 mm.
         prop_assert!((r.pos - pos).norm() <= 1e-3 && (r.vel - vel).norm() <= 1e-5);
     }
+}
+
+/// `encode` with the message's fields spelled out.
+fn enc(
+    sysid: u8,
+    time_boot_ms: u32,
+    pos: &Vector3<f64>,
+    vel: &Vector3<f64>,
+    seq: u8,
+    signer: Option<&mut Signer>,
+    now_unix: Duration,
+) -> Result<Vec<u8>, EncodeError> {
+    let msg = PeerMessage {
+        sysid,
+        time_boot_ms,
+        pos: *pos,
+        vel: *vel,
+    };
+    encode(&msg, seq, signer, now_unix)
 }
