@@ -528,3 +528,25 @@ fn enc(
     };
     encode(&msg, seq, signer, now_unix)
 }
+
+/// The worked example of the README's "Peers: the wire format" section is
+/// what this code sends, byte for byte.
+#[test]
+fn readme_example_frames_are_what_we_send() {
+    let msg = PeerMessage {
+        sysid: 2,
+        time_boot_ms: 1000,
+        pos: Vector3::new(10.0, -5.0, -20.0),
+        vel: Vector3::new(1.0, 0.0, 0.0),
+    };
+    let now = Duration::from_secs(1_767_225_600); // 2026-01-01 00:00:00 UTC
+    let key: [u8; 32] = std::array::from_fn(|i| i as u8);
+    let unsigned = encode(&msg, 0, None, now).unwrap();
+    let signed = encode(&msg, 0, Some(&mut Signer::new(key, 1)), now).unwrap();
+    let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
+        .unwrap()
+        .replace([' ', '\n'], "");
+    assert!(readme.contains(&hex(&unsigned)), "unsigned: {}", hex(&unsigned));
+    assert!(readme.contains(&hex(&signed)), "signed: {}", hex(&signed));
+}
