@@ -547,6 +547,10 @@ fn readme_example_frames_are_what_we_send() {
     let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
         .unwrap()
         .replace([' ', '\n'], "");
-    assert!(readme.contains(&hex(&unsigned)), "unsigned: {}", hex(&unsigned));
+    assert!(
+        readme.contains(&hex(&unsigned)),
+        "unsigned: {}",
+        hex(&unsigned)
+    );
     assert!(readme.contains(&hex(&signed)), "signed: {}", hex(&signed));
 }
