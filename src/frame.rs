@@ -145,7 +145,8 @@ pub enum Projection {
     /// [`PX4_EARTH_RADIUS_M`]. Distances along the great circle from the
     /// reference and azimuths from it are kept exactly.
     Px4,
-    /// ArduPilot's `Location::get_distance_NE` / `offset`: north =
+    /// ArduPilot's `Location::get_distance_NE` / `offset` (as in current
+    /// ArduPilot master, which takes the mean latitude): north =
     /// [`ARDUPILOT_SCALING_M_PER_E7`] per 1e-7 degree of latitude; east =
     /// the same times the cosine of the **mean** of the two latitudes
     /// (clamped at [`ARDUPILOT_MIN_LONGITUDE_SCALE`]), with the longitude
@@ -473,6 +474,27 @@ mod tests {
             assert_eq!(proj.project(&o, &o), Vector3::zeros());
             assert_eq!(proj.unproject(&o, &Vector3::zeros()), o);
         }
+    }
+
+    #[test]
+    fn antipode_and_poles_stay_finite() {
+        let o = gp(0.0, 0.0, 0.0);
+        for p in [
+            gp(0.0, 180.0, 0.0),
+            gp(90.0, 0.0, 0.0),
+            gp(-90.0, 45.0, 0.0),
+        ] {
+            for proj in [Projection::Px4, Projection::ArduPilot] {
+                let v = proj.project(&o, &p);
+                assert!(v.iter().all(|x| x.is_finite()), "{proj:?} {p:?} {v}");
+            }
+        }
+        // Half the circumference on PX4's sphere.
+        let v = Projection::Px4.project(&o, &gp(0.0, 180.0, 0.0));
+        assert!(
+            (v.norm() - std::f64::consts::PI * PX4_EARTH_RADIUS_M).abs() < 1.0,
+            "{v}"
+        );
     }
 
     #[test]
