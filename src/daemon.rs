@@ -398,7 +398,13 @@ impl Daemon {
                 let vel = self.vehicles[*i].velocity().unwrap_or_default();
                 let seq = self.peer_seq;
                 self.peer_seq = self.peer_seq.wrapping_add(1);
-                match peerwire::encode(*id, now_ms, p, &vel, seq, self.signer.as_mut(), now_unix) {
+                let msg = peerwire::PeerMessage {
+                    sysid: *id,
+                    time_boot_ms: now_ms,
+                    pos: *p,
+                    vel,
+                };
+                match peerwire::encode(&msg, seq, self.signer.as_mut(), now_unix) {
                     Ok(bytes) => {
                         self.peer_out.push_back(bytes);
                         self.stats.peer_sent += 1;
