@@ -31,6 +31,14 @@ enum Command {
         #[arg(long, value_parser = ["thesis", "surface"])]
         dispersion: Option<String>,
     },
+    /// Draw SVG figures (formation views, weighted distance, pair distances, speed) from a CSV log.
+    Plot {
+        /// The per-agent per-step CSV log (from simulate, demo or run).
+        log: PathBuf,
+        /// Directory to write formation.svg, distance.svg, pairs.svg and speed.svg into.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -57,8 +65,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let _ = config;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { config, out, dispersion } => {
+        Command::Simulate {
+            config,
+            out,
+            dispersion,
+        } => {
             let _ = (config, out, dispersion);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plot { log, out } => {
+            for path in formationd::plot::plot_log(&log, &out)? {
+                println!("{}", path.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
     }
