@@ -320,7 +320,7 @@ fn pairs_draw_every_coexisting_pair_with_dr_avoid_and_r_spacing() {
 
 #[test]
 fn large_teams_plot_nearest_neighbour_per_agent() {
-    let p = plotted("nearest", 20, 300);
+    let p = plotted("nearest", 30, 300);
     let doc = Document::parse(&p.svgs["pairs.svg"]).unwrap();
     assert_eq!(
         texts(&doc, "axis-label"),
@@ -329,9 +329,12 @@ fn large_teams_plot_nearest_neighbour_per_agent() {
     let traces = elements(&doc, "polyline", "trace");
     assert!(traces.iter().all(|n| n.attribute("data-pair").is_none()));
     assert_eq!(agent_ids(&traces).into_iter().collect::<Vec<_>>(), p.ids);
-    // 20 agents: the legend lists 23 entries at most and says how many more.
-    let more = texts(&doc, "legend-more");
-    assert_eq!(more.len(), 0, "20 agents + 2 bands fit: {more:?}");
+    // 30 agents + 2 reference lines do not fit a 24-row legend: the two lines
+    // and 21 agents are listed, the other 9 agents summarised.
+    let entries = elements(&doc, "g", "legend-entry");
+    assert_eq!(entries.len(), 23);
+    assert_eq!(agent_ids(&entries).len(), 21);
+    assert_eq!(texts(&doc, "legend-more"), ["... and 9 more"]);
 }
 
 #[test]

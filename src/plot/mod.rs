@@ -248,18 +248,13 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
     };
     let frame = Frame {
         left: 80.0,
-        top: 50.0,
+        top: 64.0,
         width: 720.0,
         height: 440.0,
         x: time_range(log),
         y: (0.0, ymax),
     };
     frame.begin(&mut doc, &fig.title, "time t (s)", &fig.ylabel);
-    for b in &fig.bands {
-        let pts: Vec<(f64, f64)> = b.points.iter().map(|&p| frame.map(p)).collect();
-        let class = format!("band {}", b.class);
-        doc.polyline(&pts, b.colour, 1.5, 1.0, b.dash, &class, "");
-    }
     for tr in &fig.traces {
         let _ = writeln!(doc_buf(&mut doc), "<g class=\"series\"{}>", tr.extra);
         for run in &tr.runs {
@@ -274,26 +269,34 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
         }
         doc.raw("</g>\n");
     }
+    // Reference lines last, so converging traces do not hide them.
+    for b in &fig.bands {
+        let pts: Vec<(f64, f64)> = b.points.iter().map(|&p| frame.map(p)).collect();
+        let class = format!("band {}", b.class);
+        doc.polyline(&pts, b.colour, 1.5, 1.0, b.dash, &class, "");
+    }
     frame.end_clip(&mut doc);
+    // Reference lines first in the legend: if agents overflow it, they are
+    // the ones summarised.
     let mut entries: Vec<LegendEntry> = fig
-        .traces
+        .bands
         .iter()
-        .map(|tr| LegendEntry {
-            label: tr.label.clone(),
-            colour: tr.colour.to_string(),
-            dash: String::new(),
+        .map(|b| LegendEntry {
+            label: b.label.clone(),
+            colour: b.colour.to_string(),
+            dash: b.dash.to_string(),
             sample: Sample::Line,
-            extra: tr.extra.clone(),
+            extra: format!(" data-band=\"{}\"", b.class),
         })
         .collect();
-    entries.extend(fig.bands.iter().map(|b| LegendEntry {
-        label: b.label.clone(),
-        colour: b.colour.to_string(),
-        dash: b.dash.to_string(),
+    entries.extend(fig.traces.iter().map(|tr| LegendEntry {
+        label: tr.label.clone(),
+        colour: tr.colour.to_string(),
+        dash: String::new(),
         sample: Sample::Line,
-        extra: format!(" data-band=\"{}\"", b.class),
+        extra: tr.extra.clone(),
     }));
-    legend(&mut doc, 820.0, 50.0, &entries, LEGEND_ROWS);
+    legend(&mut doc, 820.0, 64.0, &entries, LEGEND_ROWS);
     doc.finish()
 }
 
@@ -338,7 +341,7 @@ pub fn render_distance(log: &FleetLog, source: &str) -> String {
                 label: "r_in".into(),
                 class: "r_in",
                 colour: "#333333",
-                dash: "2 3",
+                dash: "6 4",
                 points: param_line(log, |r| r.r_in),
             },
         ],
@@ -484,7 +487,7 @@ pub fn render_pairs(log: &FleetLog, source: &str) -> String {
             Band {
                 label: "dr_avoid".into(),
                 class: "dr_avoid",
-                colour: "#cc0000",
+                colour: "#000000",
                 dash: "",
                 points: param_line(log, |r| r.dr_avoid),
             },
@@ -645,18 +648,6 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
         doc.raw("</g>\n");
     }
 
-    let mut entries: Vec<LegendEntry> = log
-        .agents
-        .keys()
-        .enumerate()
-        .map(|(k, &id)| LegendEntry {
-            label: format!("agent {id}"),
-            colour: colour(k).to_string(),
-            dash: String::new(),
-            sample: Sample::Line,
-            extra: agent_attr(id),
-        })
-        .collect();
     let any_left = log
         .agents
         .values()
@@ -670,18 +661,26 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
     }
     marks.push(("r_in, r_out", Sample::Line, "#444444", "6 4"));
     marks.push(("r_star", Sample::Line, "#444444", "1 3"));
-    entries.extend(
-        marks
-            .into_iter()
-            .map(|(label, sample, c, dash)| LegendEntry {
-                label: label.to_string(),
-                colour: c.to_string(),
-                dash: dash.to_string(),
-                sample,
-                extra: String::new(),
-            }),
-    );
-    legend(&mut doc, 1290.0, top, &entries, LEGEND_ROWS);
+    // Marks first: if agents overflow the legend, they are the ones summarised.
+    let mut entries: Vec<LegendEntry> = marks
+        .into_iter()
+        .map(|(label, sample, c, dash)| LegendEntry {
+            label: label.to_string(),
+            colour: c.to_string(),
+            dash: dash.to_string(),
+            sample,
+            extra: String::new(),
+        })
+        .collect();
+    entries.extend(log.agents.keys().enumerate().map(|(k, &id)| LegendEntry {
+        label: format!("agent {id}"),
+        colour: colour(k).to_string(),
+        dash: String::new(),
+        sample: Sample::Line,
+        extra: agent_attr(id),
+    }));
+    let rows = ((height - top - 20.0) / 18.0) as usize;
+    legend(&mut doc, 1290.0, top, &entries, rows);
     doc.text(
         20.0,
         height - 12.0,
