@@ -61,7 +61,12 @@ fn texts(doc: &Document, class: &str) -> Vec<String> {
 /// The plot area rectangle of a (single-panel) figure: (left, top, width, height).
 fn plot_area(doc: &Document) -> (f64, f64, f64, f64) {
     let r = elements(doc, "rect", "plot-area")[0];
-    (num(&r, "x"), num(&r, "y"), num(&r, "width"), num(&r, "height"))
+    (
+        num(&r, "x"),
+        num(&r, "y"),
+        num(&r, "width"),
+        num(&r, "height"),
+    )
 }
 
 const AGENTS: usize = 6;
@@ -156,10 +161,22 @@ fn formation_has_three_labelled_views_band_ellipses_and_every_agent() {
             .descendants()
             .filter(|n| n.tag_name().name() == "polyline" && has_class(n, "trajectory"))
             .collect();
-        assert_eq!(agent_ids(&trajectories).into_iter().collect::<Vec<_>>(), p.ids);
-        let finals: Vec<Node> = panel.descendants().filter(|n| has_class(n, "final")).collect();
-        let left: Vec<Node> = panel.descendants().filter(|n| has_class(n, "left")).collect();
-        let starts: Vec<Node> = panel.descendants().filter(|n| has_class(n, "start")).collect();
+        assert_eq!(
+            agent_ids(&trajectories).into_iter().collect::<Vec<_>>(),
+            p.ids
+        );
+        let finals: Vec<Node> = panel
+            .descendants()
+            .filter(|n| has_class(n, "final"))
+            .collect();
+        let left: Vec<Node> = panel
+            .descendants()
+            .filter(|n| has_class(n, "left"))
+            .collect();
+        let starts: Vec<Node> = panel
+            .descendants()
+            .filter(|n| has_class(n, "start"))
+            .collect();
         assert_eq!(starts.len(), AGENTS);
         let leaver = generator::agents(AGENTS)
             .into_iter()
@@ -261,12 +278,20 @@ fn distance_has_a_trace_per_agent_and_the_band_lines() {
             }
             Presence::JoinsAt(a) => {
                 assert_eq!(mine.len(), 1);
-                assert!((frac(first_x) - a).abs() < 0.01, "joins at {}", frac(first_x));
+                assert!(
+                    (frac(first_x) - a).abs() < 0.01,
+                    "joins at {}",
+                    frac(first_x)
+                );
                 assert!(frac(last_x) > 0.99);
             }
             Presence::LeavesAt(b) => {
                 assert_eq!(mine.len(), 1);
-                assert!((frac(last_x) - b).abs() < 0.01, "leaves at {}", frac(last_x));
+                assert!(
+                    (frac(last_x) - b).abs() < 0.01,
+                    "leaves at {}",
+                    frac(last_x)
+                );
             }
             Presence::Gap(a, b) => {
                 assert_eq!(mine.len(), 2, "no line across the gap");
@@ -286,7 +311,10 @@ fn distance_has_a_trace_per_agent_and_the_band_lines() {
 fn pairs_draw_every_coexisting_pair_with_dr_avoid_and_r_spacing() {
     let p = plotted("pairs", AGENTS, STEPS);
     let doc = Document::parse(&p.svgs["pairs.svg"]).unwrap();
-    assert_eq!(texts(&doc, "axis-label"), ["time t (s)", "pair distance (m)"]);
+    assert_eq!(
+        texts(&doc, "axis-label"),
+        ["time t (s)", "pair distance (m)"]
+    );
     // Pairs that were ever logged in the same step.
     let agents = generator::agents(AGENTS);
     let mut want = BTreeSet::new();
@@ -362,7 +390,11 @@ fn long_runs_are_decimated_and_output_is_deterministic() {
     let b = plotted("long-b", AGENTS, steps);
     for f in FIGURES {
         assert_eq!(a.svgs[f], b.svgs[f], "{f} is byte-identical");
-        assert!(a.svgs[f].len() < 2_000_000, "{f}: {} bytes", a.svgs[f].len());
+        assert!(
+            a.svgs[f].len() < 2_000_000,
+            "{f}: {} bytes",
+            a.svgs[f].len()
+        );
     }
     let doc = Document::parse(&a.svgs["distance.svg"]).unwrap();
     let (_, _, width, _) = plot_area(&doc);
@@ -419,20 +451,35 @@ fn malformed_csv_names_file_line_column_and_reason() {
     text = lines.join("\n") + "\n";
     std::fs::write(&log, &text).unwrap();
 
-    let err = plot::plot_log(&log, &dir.join("figs")).unwrap_err().to_string();
-    assert!(err.contains("bad.csv:6: column `vd`: `fast` is not a number"), "{err}");
+    let err = plot::plot_log(&log, &dir.join("figs"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("bad.csv:6: column `vd`: `fast` is not a number"),
+        "{err}"
+    );
 
     let o = run_plot(&log, &dir.join("figs"));
     assert!(!o.status.success());
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(stderr.contains("bad.csv:6: column `vd`: `fast` is not a number"), "{stderr}");
+    assert!(
+        stderr.contains("bad.csv:6: column `vd`: `fast` is not a number"),
+        "{stderr}"
+    );
     assert!(!stderr.contains("panicked"), "{stderr}");
 
     // A header without a column.
     let hdr = dir.join("hdr.csv");
-    std::fs::write(&hdr, "step,t,id,n,e,d,vn,ve,vd,cn,ce,cd,r,r_spacing,r_star,r_in,r_out,gamma,lambda\n").unwrap();
+    std::fs::write(
+        &hdr,
+        "step,t,id,n,e,d,vn,ve,vd,cn,ce,cd,r,r_spacing,r_star,r_in,r_out,gamma,lambda\n",
+    )
+    .unwrap();
     let err = plot::plot_log(&hdr, &dir).unwrap_err().to_string();
-    assert!(err.contains("hdr.csv:1: bad header: missing column `dr_avoid`"), "{err}");
+    assert!(
+        err.contains("hdr.csv:1: bad header: missing column `dr_avoid`"),
+        "{err}"
+    );
 
     // A header and no rows: nothing to plot, said so.
     let empty = dir.join("empty.csv");

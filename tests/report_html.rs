@@ -97,10 +97,16 @@ fn report_inlines_every_figure_and_lists_parameters_and_summary() {
     for (svg, file) in svgs.iter().zip(FIGURES) {
         let stem = file.trim_end_matches(".svg");
         assert!(svg.attribute("class").unwrap().contains(stem));
-        assert_eq!(svg.parent().unwrap().attribute("id"), Some(&*format!("fig-{stem}")));
+        assert_eq!(
+            svg.parent().unwrap().attribute("id"),
+            Some(&*format!("fig-{stem}"))
+        );
         assert!(svg.descendants().any(|n| n.tag_name().name() == "polyline"));
         let standalone = std::fs::read_to_string(dir.join("report").join(file)).unwrap();
-        assert!(html.contains(standalone.trim_end()), "{file} inlined verbatim");
+        assert!(
+            html.contains(standalone.trim_end()),
+            "{file} inlined verbatim"
+        );
     }
 
     assert_eq!(table_rows(&doc, "parameters"), info.parameters);
@@ -118,7 +124,10 @@ fn report_loads_nothing_from_outside_and_its_ids_are_unique() {
     let mut ids = BTreeSet::new();
     for n in doc.descendants().filter(|n| n.is_element()) {
         let tag = n.tag_name().name();
-        assert!(!["script", "link", "img", "iframe", "object", "embed"].contains(&tag), "{tag}");
+        assert!(
+            !["script", "link", "img", "iframe", "object", "embed"].contains(&tag),
+            "{tag}"
+        );
         for a in n.attributes() {
             assert!(a.name() != "src", "no src attributes");
             if a.name() == "href" {
@@ -126,7 +135,11 @@ fn report_loads_nothing_from_outside_and_its_ids_are_unique() {
                 assert!(FIGURES.contains(&a.value()), "href {}", a.value());
             }
             if a.name() == "id" {
-                assert!(ids.insert(a.value().to_string()), "duplicate id {}", a.value());
+                assert!(
+                    ids.insert(a.value().to_string()),
+                    "duplicate id {}",
+                    a.value()
+                );
             }
             assert!(!a.value().contains("url(http"), "{}", a.value());
         }
@@ -165,7 +178,12 @@ fn report_of_a_malformed_log_names_line_and_reason() {
         })
         .collect();
     std::fs::write(&log, lines.join("\n") + "\n").unwrap();
-    let err = write_report(&dir.join("out"), &info(log)).unwrap_err().to_string();
-    assert!(err.contains("broken.csv:3: column `dr_avoid`: missing"), "{err}");
+    let err = write_report(&dir.join("out"), &info(log))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("broken.csv:3: column `dr_avoid`: missing"),
+        "{err}"
+    );
     assert!(!dir.join("out").join(REPORT_FILE).exists());
 }
