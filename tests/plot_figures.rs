@@ -506,3 +506,77 @@ fn write_timing_log() {
     assert_eq!(fleet.agents.len(), 10);
     assert!(fleet.rows.len() > 90_000);
 }
+
+mod arbitrary_logs {
+    //! Any well-formed log, however odd (one agent, one step, agents that
+    //! flicker in and out, a centre far away, all agents at one point), gives
+    //! four well-formed SVG documents with a trace per agent and no panic.
+    use super::*;
+    use formationd::log::{FleetLog, LogRow};
+    use proptest::prelude::*;
+
+    fn row(step: u64, id: u32, pos: [f64; 3], v: f64) -> LogRow {
+        LogRow {
+            step,
+            t: step as f64 * 0.05,
+            id,
+            pos,
+            vel: [v, 0.0, -v],
+            centre: [0.0, 0.0, -50.0],
+            r: (pos[0] * pos[0] + pos[1] * pos[1]).sqrt(),
+            r_spacing: 12.0,
+            r_star: 10.0,
+            r_in: 9.0,
+            r_out: 11.0,
+            gamma: 1.5,
+            lambda: 2.0,
+            dr_avoid: 2.0,
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        #[test]
+        fn figures_are_well_formed(
+            steps in 1u64..40,
+            // Per agent: id, presence bit pattern over steps, start position, speed.
+            agents in prop::collection::vec(
+                (0u32..1000, any::<u64>(), prop::array::uniform3(-1e4f64..1e4), 0f64..10.0),
+                1..9,
+            ),
+            same_point in any::<bool>(),
+        ) {
+            let mut rows = Vec::new();
+            for s in 0..steps {
+                let mut seen = BTreeSet::new();
+                for (id, mask, p0, v) in &agents {
+                    if mask >> (s % 64) & 1 == 0 || !seen.insert(*id) {
+                        continue;
+                    }
+                    let pos = if same_point { [1.0, 2.0, -3.0] } else { [p0[0] + s as f64, p0[1], p0[2]] };
+                    rows.push(row(s, *id, pos, *v));
+                }
+            }
+            prop_assume!(!rows.is_empty());
+            let log = FleetLog::from_rows(rows);
+            for (file, svg) in plot::render_all(&log, Path::new("prop.csv")) {
+                let doc = Document::parse(&svg).map_err(|e| TestCaseError::fail(format!("{file}: {e}")))?;
+                for n in doc.descendants().filter(|n| n.has_attribute("points")) {
+                    let ok = points(&n).iter().all(|p| p.0.is_finite() && p.1.is_finite());
+                    prop_assert!(ok, "{file}: finite points");
+                }
+                if file != "pairs.svg" {
+                    // Every agent is drawn (a line, or a dot for a one-step run).
+                    let drawn: BTreeSet<u32> = doc
+                        .descendants()
+                        .filter(|n| has_class(n, "trace") || has_class(n, "final") || has_class(n, "left"))
+                        .filter_map(|n| n.attribute("data-agent"))
+                        .map(|a| a.parse().unwrap())
+                        .collect();
+                    let want: BTreeSet<u32> = log.agents.keys().copied().collect();
+                    prop_assert_eq!(drawn, want, "{}", file);
+                }
+            }
+        }
+    }
+}
