@@ -214,18 +214,23 @@ fn trajectories_fade_older_lighter_and_late_joiners_start_late() {
             opacities.windows(2).all(|w| w[0] <= w[1]),
             "agent {id}: opacity rises with time: {opacities:?}"
         );
-        match presence {
-            Presence::Always => {
-                assert_eq!(opacities.len(), FADE_STEPS, "agent {id}");
-                assert!(opacities[0] < 0.5 && opacities[FADE_STEPS - 1] == 1.0);
-            }
-            Presence::JoinsAt(_) => {
-                // Joins at half time: only the newer shades.
-                assert!(opacities[0] > 0.5, "{opacities:?}");
-                assert_eq!(*opacities.last().unwrap(), 1.0);
-            }
-            Presence::LeavesAt(_) => assert!(*opacities.last().unwrap() < 1.0),
-            Presence::Gap(..) => assert!(opacities.len() >= FADE_STEPS),
+        // First and last shades are those of the first and last logged times.
+        let (first, last) = match presence {
+            Presence::Always | Presence::Gap(..) => (0.0, 1.0),
+            Presence::JoinsAt(a) => (a, 1.0),
+            Presence::LeavesAt(b) => (0.0, b),
+        };
+        let shade = |f: f64| plot::fade_opacity(plot::fade_class(f));
+        assert!(
+            (opacities[0] - shade(first)).abs() < 0.006,
+            "agent {id}: {opacities:?}"
+        );
+        assert!(
+            (opacities.last().unwrap() - shade(last)).abs() < 0.006,
+            "agent {id}: {opacities:?}"
+        );
+        if presence == Presence::Always {
+            assert_eq!(opacities.len(), FADE_STEPS, "agent {id}");
         }
     }
 }

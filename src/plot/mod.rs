@@ -8,7 +8,7 @@
 //!   band's inner and outer ellipses (semi-axes r along north, r/gamma along
 //!   east, r/lambda along down, for r = r_in and r_out) and the r_star surface
 //!   around the final centre, each trajectory fading with time (older =
-//!   lighter), start positions as squares, final positions as dots (a ring
+//!   lighter, see [`fade_class`]), start positions as squares, final positions as dots (a ring
 //!   for an agent that left before the end). Views share nothing but the
 //!   data; each has equal scales on its two axes, so ellipses keep their shape.
 //! - `distance.svg`: each agent's weighted distance r (SPEC 1.1) against time,
@@ -49,6 +49,28 @@ pub const MAX_PAIR_TRACES: usize = 15;
 
 /// How many age classes a trajectory fades through in `formation.svg`.
 pub const FADE_STEPS: usize = 5;
+
+/// The age class (0 = oldest, lightest .. `FADE_STEPS - 1` = newest) of a
+/// point at fraction `frac` (0..=1) of the run's time span. Classes halve
+/// towards the start (boundaries at 1/16, 1/8, 1/4, 1/2 of the run): a
+/// formation forms early and then rests, so equal classes would put the whole
+/// approach into the lightest shade.
+pub fn fade_class(frac: f64) -> usize {
+    let mut class = 0;
+    for k in 1..FADE_STEPS {
+        let boundary = 0.5f64.powi((FADE_STEPS - k) as i32);
+        if frac >= boundary {
+            class = k;
+        }
+    }
+    class
+}
+
+/// Stroke opacity of age class `class` (see [`fade_class`]): from 0.32 for
+/// the oldest to 1 for the newest.
+pub fn fade_opacity(class: usize) -> f64 {
+    0.15 + 0.85 * (class + 1) as f64 / FADE_STEPS as f64
+}
 
 /// Legend rows listed before the rest are summarised.
 const LEGEND_ROWS: usize = 24;
@@ -689,7 +711,7 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
         "note",
         None,
         &format!(
-            "Trajectories fade with age (older = lighter, {FADE_STEPS} shades over t = {t0:.1}-{t1:.1} s). \
+            "Trajectories fade with age (older = lighter; {FADE_STEPS} shades, changing at 1/16, 1/8, 1/4 and 1/2 of t = {t0:.1}-{t1:.1} s). \
              Band around the final centre (n {:.1}, e {:.1}, alt {:.1} m); gamma {}, lambda {}.",
             centre[0],
             centre[1],
@@ -714,11 +736,8 @@ fn fading_path(
     colour: &str,
     extra: &str,
 ) {
-    let class_of = |t: f64| -> usize {
-        let f = ((t - t0) / (t1 - t0) * FADE_STEPS as f64).floor();
-        (f.max(0.0) as usize).min(FADE_STEPS - 1)
-    };
-    let opacity = |c: usize| 0.15 + 0.85 * (c + 1) as f64 / FADE_STEPS as f64;
+    let class_of = |t: f64| fade_class((t - t0) / (t1 - t0));
+    let opacity = fade_opacity;
     let mut current: Vec<(f64, f64)> = Vec::new();
     let mut class = None;
     for &i in run {
@@ -741,5 +760,21 @@ fn fading_path(
     if let Some(c) = class {
         let pts = decimate::by_distance(&current, 0.75);
         doc.polyline(&pts, colour, 1.2, opacity(c), "", "trajectory", extra);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fade_classes_halve_towards_the_start() {
+        let classes: Vec<usize> = [0.0, 0.06, 0.0625, 0.124, 0.125, 0.25, 0.49, 0.5, 1.0]
+            .into_iter()
+            .map(fade_class)
+            .collect();
+        assert_eq!(classes, [0, 0, 1, 1, 2, 3, 3, 4, 4]);
+        assert!((0..FADE_STEPS - 1).all(|c| fade_opacity(c) < fade_opacity(c + 1)));
+        assert_eq!(fade_opacity(FADE_STEPS - 1), 1.0);
     }
 }
