@@ -314,13 +314,23 @@ pub fn read_log(path: &Path) -> Result<FleetLog, LogError> {
     let file = File::open(path).map_err(io_err)?;
     let mut reader = BufReader::with_capacity(1 << 16, file);
     let mut line = String::new();
-    if reader.read_line(&mut line).map_err(io_err)? == 0 {
+    let read = reader.read_line(&mut line).map_err(|e| match e.kind() {
+        io::ErrorKind::InvalidData => LogError::Header {
+            path: path.to_path_buf(),
+            reason: "not UTF-8 text".into(),
+        },
+        _ => io_err(e),
+    })?;
+    if read == 0 {
         return Err(LogError::Header {
             path: path.to_path_buf(),
             reason: "the file is empty (expected the header line)".into(),
         });
     }
-    check_header(trim_eol(&line)).map_err(|reason| LogError::Header {
+    // A byte-order mark (spreadsheets write one) is not part of the first column name.
+    let header = trim_eol(&line);
+    let header = header.strip_prefix('\u{feff}').unwrap_or(header);
+    check_header(header).map_err(|reason| LogError::Header {
         path: path.to_path_buf(),
         reason,
     })?;
@@ -331,10 +341,20 @@ pub fn read_log(path: &Path) -> Result<FleetLog, LogError> {
     let mut lineno = 1;
     loop {
         line.clear();
-        if reader.read_line(&mut line).map_err(io_err)? == 0 {
-            break;
-        }
         lineno += 1;
+        match reader.read_line(&mut line) {
+            Ok(0) => break,
+            Ok(_) => {}
+            Err(e) if e.kind() == io::ErrorKind::InvalidData => {
+                return Err(LogError::Row {
+                    path: path.to_path_buf(),
+                    line: lineno,
+                    column: None,
+                    reason: "not UTF-8 text".into(),
+                })
+            }
+            Err(e) => return Err(io_err(e)),
+        }
         let text = trim_eol(&line);
         if text.is_empty() {
             // Only a last empty line is tolerated; check nothing follows.
@@ -645,6 +665,35 @@ mod tests {
             e.contains("dup.csv:3: column `id`: agent 1 appears twice in step 0"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn bom_is_accepted_and_binary_is_refused_with_its_line() {
+        let ok = format!("\u{feff}{LOG_HEADER}\n0,0,1,1,2,3,0,0,0,0,0,0,1,95,80,75,85,1,1,5\n");
+        assert_eq!(read_log(&write_text("bom.csv", &ok)).unwrap().rows.len(), 1);
+        let dir = std::env::temp_dir().join(format!("formationd-log-{}", std::process::id()));
+        let p = dir.join("binary.csv");
+        let mut bytes =
+            format!("{LOG_HEADER}\n0,0,1,1,2,3,0,0,0,0,0,0,1,95,80,75,85,1,1,5\n").into_bytes();
+        bytes.extend_from_slice(&[0xff, 0xfe, b'\n']);
+        std::fs::write(&p, bytes).unwrap();
+        let e = read_log(&p).unwrap_err().to_string();
+        assert!(e.contains("binary.csv:3: not UTF-8 text"), "{e}");
+    }
+
+    #[test]
+    fn blank_line_is_refused_inside_but_not_at_the_end() {
+        let row = "0,0,1,1,2,3,0,0,0,0,0,0,1,95,80,75,85,1,1,5";
+        let end = format!("{LOG_HEADER}\n{row}\n\n");
+        assert_eq!(
+            read_log(&write_text("end.csv", &end)).unwrap().rows.len(),
+            1
+        );
+        let inside = format!("{LOG_HEADER}\n\n{row}\n");
+        let e = read_log(&write_text("inside.csv", &inside))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("inside.csv:2: empty line"), "{e}");
     }
 
     #[test]

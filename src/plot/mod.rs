@@ -11,6 +11,10 @@
 //!   lighter, see [`fade_class`]), start positions as squares, final positions as dots (a ring
 //!   for an agent that left before the end). Views share nothing but the
 //!   data; each has equal scales on its two axes, so ellipses keep their shape.
+//!   An axis-aligned ellipsoid seen along an axis has the cross-section
+//!   through its centre as outline, so the drawn ellipses are the band's
+//!   silhouettes: an agent in the band appears inside the outer one, and
+//!   inside the inner one too when it sits on the near or far side.
 //! - `distance.svg`: each agent's weighted distance r (SPEC 1.1) against time,
 //!   with the band's r_in, r_star and r_out as lines (steps where they change).
 //! - `pairs.svg`: distances between agents against time, with dr_avoid and
