@@ -340,6 +340,19 @@ fn pairs_draw_every_coexisting_pair_with_dr_avoid_and_r_spacing() {
         .map(|n| n.attribute("data-pair").unwrap().to_string())
         .collect();
     assert_eq!(got, want);
+    // 15 pairs, 10 colours: no two pairs share both colour and dash pattern.
+    let styles: BTreeMap<String, (String, String)> = elements(&doc, "polyline", "trace")
+        .iter()
+        .map(|n| {
+            let style = (
+                n.attribute("stroke").unwrap().to_string(),
+                n.attribute("stroke-dasharray").unwrap_or("").to_string(),
+            );
+            (n.attribute("data-pair").unwrap().to_string(), style)
+        })
+        .collect();
+    let distinct: BTreeSet<&(String, String)> = styles.values().collect();
+    assert_eq!(distinct.len(), styles.len(), "{styles:?}");
     assert_eq!(elements(&doc, "polyline", "dr_avoid").len(), 1);
     // r_spacing changes from 95 to 90 halfway: a step, so four points.
     let spacing = elements(&doc, "polyline", "r_spacing");

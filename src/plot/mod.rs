@@ -169,6 +169,16 @@ fn heading(log: &FleetLog, source: &str) -> String {
     )
 }
 
+/// Dash pattern of the trace at `index`: solid for the first pass through
+/// the palette, then dashed and dotted, so traces sharing a colour differ.
+fn cycle_dash(index: usize) -> &'static str {
+    match (index / svg::PALETTE.len()) % 3 {
+        0 => "",
+        1 => "6 3",
+        _ => "2 2",
+    }
+}
+
 fn agent_attr(id: u32) -> String {
     format!(" data-agent=\"{id}\"")
 }
@@ -179,6 +189,8 @@ fn agent_attr(id: u32) -> String {
 struct Trace {
     label: String,
     colour: &'static str,
+    /// Dash array ("" solid): tells apart traces that share a colour.
+    dash: &'static str,
     extra: String,
     runs: Vec<Vec<(f64, f64)>>,
 }
@@ -236,6 +248,7 @@ fn agent_traces(log: &FleetLog, f: impl Fn(&LogRow) -> f64) -> Vec<Trace> {
         .map(|(k, &id)| Trace {
             label: format!("agent {id}"),
             colour: colour(k),
+            dash: cycle_dash(k),
             extra: agent_attr(id),
             runs: log
                 .agent_runs(id)
@@ -290,7 +303,7 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
                 // A one-sample run (an agent logged for a single step): a dot.
                 doc.circle(pts[0], 1.5, tr.colour, tr.colour, "trace point", &tr.extra);
             } else {
-                doc.polyline(&pts, tr.colour, 1.3, 1.0, "", "trace", &tr.extra);
+                doc.polyline(&pts, tr.colour, 1.3, 1.0, tr.dash, "trace", &tr.extra);
             }
         }
         doc.raw("</g>\n");
@@ -318,7 +331,7 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
     entries.extend(fig.traces.iter().map(|tr| LegendEntry {
         label: tr.label.clone(),
         colour: tr.colour.to_string(),
-        dash: String::new(),
+        dash: tr.dash.to_string(),
         sample: Sample::Line,
         extra: tr.extra.clone(),
     }));
@@ -445,6 +458,7 @@ pub fn render_pairs(log: &FleetLog, source: &str) -> String {
             .map(|(k, ((i, j), b))| Trace {
                 label: format!("agents {i} & {j}"),
                 colour: colour(k),
+                dash: cycle_dash(k),
                 extra: format!(" data-pair=\"{i}-{j}\""),
                 runs: b.runs,
             })
@@ -475,6 +489,7 @@ pub fn render_pairs(log: &FleetLog, source: &str) -> String {
             .map(|(k, id)| Trace {
                 label: format!("agent {id}"),
                 colour: colour(k),
+                dash: cycle_dash(k),
                 extra: agent_attr(*id),
                 runs: nearest.remove(id).map(|b| b.runs).unwrap_or_default(),
             })
@@ -652,7 +667,16 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
             let _ = writeln!(doc_buf(&mut doc), "<g class=\"agent\"{extra}>");
             let runs = log.agent_runs(id);
             for run in &runs {
-                fading_path(&mut doc, &frame, log, run, view, (t0, t1), c, &extra);
+                fading_path(
+                    &mut doc,
+                    &frame,
+                    log,
+                    run,
+                    view,
+                    (t0, t1),
+                    (c, cycle_dash(k)),
+                    &extra,
+                );
             }
             if let (Some(first), Some(end)) = (
                 runs.first().and_then(|r| r.first()),
@@ -701,7 +725,7 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
     entries.extend(log.agents.keys().enumerate().map(|(k, &id)| LegendEntry {
         label: format!("agent {id}"),
         colour: colour(k).to_string(),
-        dash: String::new(),
+        dash: cycle_dash(k).to_string(),
         sample: Sample::Line,
         extra: agent_attr(id),
     }));
@@ -737,7 +761,7 @@ fn fading_path(
     run: &[usize],
     view: &View,
     (t0, t1): (f64, f64),
-    colour: &str,
+    (colour, dash): (&str, &str),
     extra: &str,
 ) {
     let class_of = |t: f64| fade_class((t - t0) / (t1 - t0));
@@ -753,7 +777,7 @@ fn fading_path(
                 // Close the older piece at this point so the pieces join.
                 current.push(p);
                 let pts = decimate::by_distance(&current, 0.75);
-                doc.polyline(&pts, colour, 1.2, opacity(prev), "", "trajectory", extra);
+                doc.polyline(&pts, colour, 1.2, opacity(prev), dash, "trajectory", extra);
                 current.clear();
                 current.push(p);
             }
@@ -763,7 +787,7 @@ fn fading_path(
     }
     if let Some(c) = class {
         let pts = decimate::by_distance(&current, 0.75);
-        doc.polyline(&pts, colour, 1.2, opacity(c), "", "trajectory", extra);
+        doc.polyline(&pts, colour, 1.2, opacity(c), dash, "trajectory", extra);
     }
 }
 
