@@ -16,13 +16,29 @@ use formationd::plot::{self, FADE_STEPS, FIGURES};
 use generator::Presence;
 use roxmltree::{Document, Node};
 
-fn scratch(name: &str) -> PathBuf {
+/// A scratch directory under the system temp dir, removed when dropped.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn scratch(name: &str) -> Scratch {
     let dir = std::env::temp_dir()
         .join(format!("formationd-plot-{}", std::process::id()))
         .join(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    Scratch(dir)
 }
 
 fn has_class(n: &Node, class: &str) -> bool {
@@ -73,7 +89,7 @@ const AGENTS: usize = 6;
 const STEPS: u64 = 2000;
 
 struct Plotted {
-    _dir: PathBuf,
+    _dir: Scratch,
     svgs: BTreeMap<&'static str, String>,
     ids: Vec<u32>,
 }
