@@ -295,7 +295,7 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
     };
     frame.begin(&mut doc, &fig.title, "time t (s)", &fig.ylabel);
     for tr in &fig.traces {
-        let _ = writeln!(doc_buf(&mut doc), "<g class=\"series\"{}>", tr.extra);
+        let _ = writeln!(doc, "<g class=\"series\"{}>", tr.extra);
         for run in &tr.runs {
             let px: Vec<(f64, f64)> = run.iter().map(|&p| frame.map(p)).collect();
             let pts = decimate::min_max(&px, 0.5);
@@ -337,20 +337,6 @@ fn render_time(fig: &TimeFigure, log: &FleetLog) -> String {
     }));
     legend(&mut doc, 820.0, 64.0, &entries, LEGEND_ROWS);
     doc.finish()
-}
-
-/// Lets the figure code append raw markup with `write!`.
-fn doc_buf(doc: &mut Svg) -> RawSink<'_> {
-    RawSink(doc)
-}
-
-struct RawSink<'a>(&'a mut Svg);
-
-impl std::fmt::Write for RawSink<'_> {
-    fn write_str(&mut self, s: &str) -> std::fmt::Result {
-        self.0.raw(s);
-        Ok(())
-    }
 }
 
 /// `distance.svg`: weighted distance r of each agent against time, with the band.
@@ -642,11 +628,7 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
             x: (xm - span / 2.0, xm + span / 2.0),
             y: (ym - span / 2.0, ym + span / 2.0),
         };
-        let _ = writeln!(
-            doc_buf(&mut doc),
-            "<g class=\"panel\" data-view=\"{}\">",
-            view.name
-        );
+        let _ = writeln!(doc, "<g class=\"panel\" data-view=\"{}\">", view.name);
         frame.begin(&mut doc, view.title, view.xlabel, view.ylabel);
         let (sx, sy) = frame.scale();
         for &(class, r, dash, w) in &radii {
@@ -664,7 +646,7 @@ pub fn render_formation(log: &FleetLog, source: &str) -> String {
         for (k, &id) in log.agents.keys().enumerate() {
             let c = colour(k);
             let extra = agent_attr(id);
-            let _ = writeln!(doc_buf(&mut doc), "<g class=\"agent\"{extra}>");
+            let _ = writeln!(doc, "<g class=\"agent\"{extra}>");
             let runs = log.agent_runs(id);
             for run in &runs {
                 fading_path(

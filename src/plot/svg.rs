@@ -210,6 +210,14 @@ impl Svg {
     }
 }
 
+/// Raw markup with `write!`.
+impl std::fmt::Write for Svg {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.buf.push_str(s);
+        Ok(())
+    }
+}
+
 fn dash_attr(dash: &str) -> String {
     if dash.is_empty() {
         String::new()
