@@ -13,6 +13,11 @@
 //! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
 //! - [`peerwire`]: the peer-exchange wire format, MAVLink 2 `LOCAL_POSITION_NED` frames, optionally signed (SPEC 3.3); sans-IO.
 //! - [`peers`]: the peer table: who is where, since when, active, obstacle or forgotten (SPEC 3.3); sans-IO.
+//! - [`log`]: the per-agent per-step CSV log: its header, a buffered writer and a checked reader.
+//! - [`plot`]: SVG figures (three views, weighted distance, pair distances, speed) from a CSV log.
+//! - [`report`]: a self-contained HTML report (parameters, summary, the figures inline).
+//! - [`tlog`]: `.tlog` telemetry files (each MAVLink frame after its 64-bit microsecond timestamp).
+//! - [`progress`]: a progress bar on a terminal, plain periodic lines otherwise.
 
 pub mod centre;
 pub mod check;
@@ -21,7 +26,12 @@ pub mod daemon;
 pub mod field;
 pub mod frame;
 pub mod link;
+pub mod log;
 pub mod peers;
 pub mod peerwire;
+pub mod plot;
+pub mod progress;
+pub mod report;
 pub mod simulate;
+pub mod tlog;
 pub mod vehicle;

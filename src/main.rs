@@ -37,6 +37,14 @@ enum Command {
         #[arg(long, value_parser = ["thesis", "surface"])]
         dispersion: Option<String>,
     },
+    /// Draw SVG figures (formation views, weighted distance, pair distances, speed) from a CSV log.
+    Plot {
+        /// The per-agent per-step CSV log (from simulate, demo or run).
+        log: PathBuf,
+        /// Directory to write formation.svg, distance.svg, pairs.svg and speed.svg into.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -89,6 +97,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 None => simulate::run(&config, &opts, None, |_, _| {})?,
             };
             print!("{}", summary.render());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Plot { log, out } => {
+            for path in formationd::plot::plot_log(&log, &out)? {
+                println!("{}", path.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
     }
