@@ -11,6 +11,7 @@ use crate::config::{
     CentreMotion, Config, EventAction, Formation, InitialPositions, SimulateConfig, WaypointStart,
 };
 use crate::field::{fleet_tick, Dispersion, FieldParams, Vec3};
+use crate::log::{LogRow, LOG_HEADER};
 
 /// Pairs are checked against `dr_avoid` from this step on (SPEC section 2).
 pub const PAIR_CHECK_FROM_STEP: u64 = 500;
@@ -216,10 +217,6 @@ fn pair_stats(agents: &[(u32, Vec3)], limit: f64) -> (Option<f64>, u64) {
     (min, close)
 }
 
-/// The CSV header of every fleet log (simulate, demo, run).
-pub const LOG_HEADER: &str =
-    "step,t,id,n,e,d,vn,ve,vd,cn,ce,cd,r,r_spacing,r_star,r_in,r_out,gamma,lambda,dr_avoid";
-
 /// Run the configuration's `[simulate]` block. Rows go to `log` when
 /// given; `progress(step, steps)` is called every step.
 pub fn run(
@@ -290,7 +287,6 @@ pub fn run(
         r_spacing: params.r_spacing,
         dr_avoid: params.dr_avoid,
     };
-    let mut line = String::with_capacity(256);
     if let Some(w) = log.as_deref_mut() {
         writeln!(w, "{LOG_HEADER}")?;
     }
@@ -365,16 +361,23 @@ pub fn run(
 
         if let Some(w) = log.as_deref_mut() {
             for ((id, p), tm) in agents.iter().zip(&terms) {
-                line.clear();
-                use std::fmt::Write as _;
-                let _ = write!(
-                    line,
-                    "{step},{t:.3},{id},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
-                    p.x, p.y, p.z, tm.v.x, tm.v.y, tm.v.z, c.x, c.y, c.z, tm.r,
-                    params.r_spacing, shape.r_star, shape.r_in(), shape.r_out(),
-                    shape.gamma, shape.lambda, params.dr_avoid
-                );
-                writeln!(w, "{line}")?;
+                let row = LogRow {
+                    step,
+                    t,
+                    id: *id,
+                    pos: [p.x, p.y, p.z],
+                    vel: [tm.v.x, tm.v.y, tm.v.z],
+                    centre: [c.x, c.y, c.z],
+                    r: tm.r,
+                    r_spacing: params.r_spacing,
+                    r_star: shape.r_star,
+                    r_in: shape.r_in(),
+                    r_out: shape.r_out(),
+                    gamma: shape.gamma,
+                    lambda: shape.lambda,
+                    dr_avoid: params.dr_avoid,
+                };
+                row.write_csv(&mut &mut *w)?;
             }
         }
 
