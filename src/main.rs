@@ -31,6 +31,8 @@ enum Command {
         #[arg(long, value_parser = ["thesis", "surface"])]
         dispersion: Option<String>,
     },
+    /// Run the bundled SITL fleet: N simulated PX4/ArduPilot multirotors over UDP.
+    Sitl(formationd_sitl::cli::SitlArgs),
 }
 
 fn main() -> ExitCode {
@@ -57,9 +59,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let _ = config;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Simulate { config, out, dispersion } => {
+        Command::Simulate {
+            config,
+            out,
+            dispersion,
+        } => {
             let _ = (config, out, dispersion);
             Ok(ExitCode::SUCCESS)
         }
+        Command::Sitl(args) => formationd_sitl::cli::main(args)
+            .map(|_| ExitCode::SUCCESS)
+            .map_err(Into::into),
     }
 }

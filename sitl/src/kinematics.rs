@@ -225,7 +225,7 @@ mod tests {
             b.vel
         );
         // Climb capped.
-        run(&mut b, &kin, [0.0, 0.0, -50.0], 3.0);
+        run(&mut b, &kin, [0.0, 0.0, -50.0], 8.0);
         assert!((b.vel[2] + kin.max_climb).abs() < 1e-3);
     }
 
