@@ -162,7 +162,7 @@ pub async fn run(
     let limit = args
         .seconds
         .filter(|s| s.is_finite() && *s >= 0.0)
-        .map(Duration::from_secs_f64);
+        .and_then(|s| Duration::try_from_secs_f64(s).ok());
     let stop = async move {
         match limit {
             Some(d) => {

@@ -40,10 +40,10 @@ impl Default for Kinematics {
 
 impl Kinematics {
     /// The fixed physics step. Falls back to 10 ms for a non-positive or
-    /// non-finite rate, and is never shorter than 1 ms.
+    /// non-finite rate, and is kept within 1 ms ..= 1 s.
     pub fn step(&self) -> Duration {
         if self.physics_hz.is_finite() && self.physics_hz > 0.0 {
-            Duration::from_secs_f64((1.0 / self.physics_hz).max(0.001))
+            Duration::from_secs_f64((1.0 / self.physics_hz).clamp(0.001, 1.0))
         } else {
             Duration::from_millis(10)
         }

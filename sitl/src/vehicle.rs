@@ -307,6 +307,8 @@ pub const LAND_SPEED: f64 = 0.7;
 pub const TX_QUEUE_CAP: usize = 512;
 /// Shortest accepted message interval.
 pub const MIN_STREAM_INTERVAL: Duration = Duration::from_millis(5);
+/// Longest accepted message interval (longer requests are refused).
+pub const MAX_STREAM_INTERVAL: Duration = Duration::from_secs(3600);
 
 /// Message ids the vehicle can stream or send on request.
 pub mod msg_id {
@@ -451,7 +453,9 @@ fn stagger(system_id: u8, interval: Duration) -> Duration {
 
 fn hz_to_interval(hz: f64) -> Option<Duration> {
     if hz.is_finite() && hz > 0.0 {
-        Some(Duration::from_secs_f64(1.0 / hz).max(MIN_STREAM_INTERVAL))
+        Duration::try_from_secs_f64(1.0 / hz)
+            .ok()
+            .map(|d| d.clamp(MIN_STREAM_INTERVAL, MAX_STREAM_INTERVAL))
     } else {
         None
     }
@@ -657,7 +661,7 @@ impl SimVehicle {
         self.sequence = 0;
         self.alive = true;
         self.pending_reboot = None;
-        self.down_until = Some(now + self.cfg.reboot_downtime);
+        self.down_until = Some(now.saturating_add(self.cfg.reboot_downtime));
     }
 
     /// Tell the vehicle that the driver dropped `n` malformed frames meant
@@ -703,10 +707,10 @@ impl SimVehicle {
                 if let Some(m) = self.make_message(s.msg_id) {
                     self.queue(m);
                 }
-                let mut next = s.next_due + interval;
+                let mut next = s.next_due.saturating_add(interval);
                 if next <= now {
                     // Fell behind (a long gap between ticks): do not burst.
-                    next = now + interval;
+                    next = now.saturating_add(interval);
                 }
                 self.streams[i].next_due = next;
             }
@@ -894,7 +898,8 @@ impl SimVehicle {
                 msg_id,
                 default_interval: interval,
                 interval,
-                next_due: boot_at + interval.map(|i| stagger(id, i)).unwrap_or_default(),
+                next_due: boot_at
+                    .saturating_add(interval.map(|i| stagger(id, i)).unwrap_or_default()),
             })
             .collect();
     }
@@ -1080,7 +1085,11 @@ impl SimVehicle {
         while self.next_step <= now {
             let t = self.next_step;
             self.physics_step(t, dt.as_secs_f64());
-            self.next_step = t + dt;
+            self.next_step = t.saturating_add(dt);
+            if self.next_step == t {
+                // The clock is at its end: nothing later can happen.
+                break;
+            }
         }
     }
 
@@ -1245,7 +1254,7 @@ impl SimVehicle {
             MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN => {
                 if c.param1 == 1.0 && !self.armed {
                     // Acknowledge first; the reboot follows shortly.
-                    self.pending_reboot = Some(now + Duration::from_millis(100));
+                    self.pending_reboot = Some(now.saturating_add(Duration::from_millis(100)));
                     MavResult::MAV_RESULT_ACCEPTED
                 } else if self.armed {
                     self.refusal()
@@ -1369,7 +1378,10 @@ impl SimVehicle {
         } else if param2 == 0.0 {
             s.default_interval
         } else {
-            Some(Duration::from_secs_f64(f64::from(param2) * 1e-6).max(MIN_STREAM_INTERVAL))
+            match Duration::try_from_secs_f64(f64::from(param2) * 1e-6) {
+                Ok(d) if d <= MAX_STREAM_INTERVAL => Some(d.max(MIN_STREAM_INTERVAL)),
+                _ => return MavResult::MAV_RESULT_DENIED,
+            }
         };
         s.next_due = now;
         MavResult::MAV_RESULT_ACCEPTED
