@@ -334,6 +334,7 @@ impl LinkFaults {
 enum Ctl {
     Fault(Fault),
     Snapshot(oneshot::Sender<VehicleSnapshot>),
+    Stats(oneshot::Sender<VehicleStats>),
 }
 
 /// Starts fleets.
@@ -436,6 +437,7 @@ impl std::fmt::Debug for Ctl {
         match self {
             Ctl::Fault(x) => write!(f, "Fault({x:?})"),
             Ctl::Snapshot(_) => write!(f, "Snapshot"),
+            Ctl::Stats(_) => write!(f, "Stats"),
         }
     }
 }
@@ -500,6 +502,15 @@ impl FleetHandle {
     pub async fn snapshot(&self, system_id: u8) -> Option<VehicleSnapshot> {
         let (tx, rx) = oneshot::channel();
         if !self.send(system_id, Ctl::Snapshot(tx)) {
+            return None;
+        }
+        rx.await.ok()
+    }
+
+    /// The link counts of vehicle `system_id` so far.
+    pub async fn vehicle_stats(&self, system_id: u8) -> Option<VehicleStats> {
+        let (tx, rx) = oneshot::channel();
+        if !self.send(system_id, Ctl::Stats(tx)) {
             return None;
         }
         rx.await.ok()
@@ -586,6 +597,9 @@ impl Link {
                             alive: v.alive(),
                             origin: v.origin(),
                         });
+                    }
+                    Some(Ctl::Stats(tx)) => {
+                        let _ = tx.send(self.stats);
                     }
                     None => break,
                 },
