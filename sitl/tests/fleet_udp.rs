@@ -238,7 +238,7 @@ async fn hostile_datagrams_are_counted_and_dropped() {
         c.send_to(d, vehicle).await.unwrap();
     }
     c.send_to(&junk_then_good, vehicle).await.unwrap();
-    let s = wait_for_stats(&h, 1, |s| s.datagrams_in >= datagrams.len() as u64 + 1).await;
+    let s = wait_for_stats(&h, 1, |s| s.datagrams_in > datagrams.len() as u64).await;
     assert!(s.decode.rejected() >= 3, "{s:?}");
     assert!(s.decode.bad_crc >= 1 && s.decode.truncated >= 2, "{s:?}");
     assert!(
