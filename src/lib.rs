@@ -8,6 +8,8 @@
 //! - [`check`]: the derived values `formationd check` prints.
 //! - [`vehicle`]: one vehicle's guidance state machine (handshake, freshness, modes, engage, failsafes); sans-IO.
 //! - [`link`]: the tokio driver: UDP links to autopilots and peers, the control socket, the timer, shutdown.
+//! - [`demo`]: `formationd demo`: the bundled SITL fleet and the daemon in one process.
+//! - [`live`]: `formationd check --live`: probe each vehicle, commanding nothing.
 //! - [`daemon`]: the sans-IO core: own vehicles, peer table, centre and field at each tick.
 //! - [`simulate`]: the offline runner: the same field, particles, no sockets.
 //! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
@@ -23,9 +25,11 @@ pub mod centre;
 pub mod check;
 pub mod config;
 pub mod daemon;
+pub mod demo;
 pub mod field;
 pub mod frame;
 pub mod link;
+pub mod live;
 pub mod log;
 pub mod peers;
 pub mod peerwire;

@@ -225,11 +225,13 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
 }
 
 async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
-    UdpSocket::bind(addr).await.map_err(|source| LinkError::Bind {
-        what,
-        addr: addr.to_string(),
-        source,
-    })
+    UdpSocket::bind(addr)
+        .await
+        .map_err(|source| LinkError::Bind {
+            what,
+            addr: addr.to_string(),
+            source,
+        })
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -266,6 +268,7 @@ pub async fn run(
     let flight = config
         .flight
         .as_ref()
+        .filter(|f| !f.vehicles.is_empty())
         .ok_or_else(|| LinkError::NotAFlight(config.source.display().to_string()))?;
     let core = core_config(config, flight)?;
     let vehicles: Vec<Vehicle> = vehicle_configs(flight, opts.dry_run)
@@ -408,6 +411,7 @@ pub async fn run(
         tokio::select! {
             biased;
             _ = &mut shutdown, if shutting_down.is_none() => {
+                report.formed_at_end = daemon.formed();
                 info!("shutting down: holding engaged vehicles");
                 let now = start.elapsed();
                 daemon.begin_shutdown(now);
@@ -499,6 +503,7 @@ pub async fn run(
                     }
                 }
                 if shutting_down.is_none() && watch.tick(now, &daemon) {
+                    report.formed_at_end = daemon.formed();
                     info!("run complete: holding engaged vehicles");
                     daemon.begin_shutdown(now);
                     shutting_down = Some(Instant::now());
@@ -516,7 +521,6 @@ pub async fn run(
     }
     let end = start.elapsed();
     report.seconds = end.as_secs_f64();
-    report.formed_at_end = daemon.formed();
     let stats = daemon.stats();
     report.min_pair = stats.min_pair;
     report.close_pairs = stats.close_pairs;
@@ -524,7 +528,10 @@ pub async fn run(
     let span = (report.seconds - since).max(1e-3);
     let sent = total_setpoints(&daemon).saturating_sub(setpoints_at_start);
     report.setpoint_rate = sent as f64 / span / links.len().max(1) as f64;
-    report.lateness_ms = (percentile(&mut lateness, 0.5), percentile(&mut lateness, 0.99));
+    report.lateness_ms = (
+        percentile(&mut lateness, 0.5),
+        percentile(&mut lateness, 0.99),
+    );
     report.pos_to_setpoint_ms = (
         percentile(&mut latencies, 0.5),
         percentile(&mut latencies, 0.99),

@@ -30,6 +30,17 @@ pub enum SimError {
     /// Writing the log failed.
     #[error("writing the log: {0}")]
     Io(#[from] std::io::Error),
+    /// A file could not be created or written.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
+    /// The report could not be written.
+    #[error(transparent)]
+    Report(#[from] crate::report::ReportError),
 }
 
 /// Options from the command line.
@@ -468,4 +479,88 @@ mod tests {
             assert!((0.0..1.0).contains(&x));
         }
     }
+}
+
+/// `formationd simulate`: run with a progress display, writing the log to
+/// `out` and/or a report (log, figures, HTML page) into `report`.
+pub fn run_to_files(
+    config: &Config,
+    opts: &SimOptions,
+    out: Option<std::path::PathBuf>,
+    report: Option<std::path::PathBuf>,
+) -> Result<Summary, SimError> {
+    let file_err = |path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| SimError::File { path, source }
+    };
+    let log_path = match (&out, &report) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(dir)) => Some(dir.join("log.csv")),
+        (None, None) => None,
+    };
+    if let Some(dir) = &report {
+        std::fs::create_dir_all(dir).map_err(file_err(dir))?;
+    }
+    let steps = config.simulate.as_ref().map(|s| s.steps).unwrap_or(0);
+    let mut progress = crate::progress::Progress::new(steps, "simulate");
+    let mut tick = |step: u64, _total: u64| {
+        if step % 100 == 0 || step == steps {
+            progress.set(step, "");
+        }
+    };
+    let summary = match &log_path {
+        Some(path) => {
+            let file = std::fs::File::create(path).map_err(file_err(path))?;
+            let mut w = std::io::BufWriter::new(file);
+            let s = run(config, opts, Some(&mut w), &mut tick)?;
+            w.flush().map_err(file_err(path))?;
+            s
+        }
+        None => run(config, opts, None, &mut tick)?,
+    };
+    progress.finish(if summary.formed_at_end {
+        "formed"
+    } else {
+        "not formed"
+    });
+    if let (Some(dir), Some(log)) = (&report, &log_path) {
+        let f = &config.formation;
+        let mode = opts.dispersion.unwrap_or(f.dispersion);
+        let parameters = vec![
+            ("r_star".to_string(), format!("{} m", f.shape.r_star)),
+            (
+                "gamma, lambda".to_string(),
+                format!("{}, {}", f.shape.gamma, f.shape.lambda),
+            ),
+            (
+                "dr_in, dr_out".to_string(),
+                format!("{} m, {} m", f.shape.dr_in, f.shape.dr_out),
+            ),
+            ("dr_avoid".to_string(), format!("{} m", f.dr_avoid)),
+            ("r_spacing".to_string(), format!("{}", f.r_spacing)),
+            ("gain".to_string(), format!("{} m/s per unit", f.gain)),
+            ("v_max".to_string(), format!("{} m/s", f.v_max)),
+            ("dispersion".to_string(), mode.name().to_string()),
+            ("steps".to_string(), steps.to_string()),
+        ];
+        let summary_rows = summary
+            .render()
+            .lines()
+            .map(|l| match l.split_once(": ") {
+                Some((k, v)) => (k.to_string(), v.to_string()),
+                None => (l.to_string(), String::new()),
+            })
+            .collect();
+        let page = crate::report::write_report(
+            dir,
+            &crate::report::ReportInfo {
+                title: format!("simulate {}", config.source.display()),
+                parameters,
+                summary: summary_rows,
+                log: log.clone(),
+            },
+        )?;
+        eprintln!("report: {}", page.display());
+    }
+    Ok(summary)
 }
