@@ -39,6 +39,13 @@ pub struct Harness {
     next_tick: Duration,
     pub to_daemon: Vec<(usize, MavMessage)>,
     pub keep_log: bool,
+    /// Sees every message (vehicle index, towards the daemon?, message) and
+    /// may change it; returning false drops it.
+    pub filter: Box<dyn FnMut(usize, bool, &mut MavMessage) -> bool>,
+    /// Messages the daemon sent, per vehicle, when `keep_log` is set.
+    pub from_daemon: Vec<(usize, Duration, MavMessage)>,
+    /// Whether the daemon ticks (tests of the bare state machine turn it off).
+    pub daemon_ticks: bool,
 }
 
 pub fn formation() -> Formation {
@@ -137,6 +144,9 @@ impl Harness {
             next_tick: Duration::ZERO,
             to_daemon: Vec::new(),
             keep_log: false,
+            filter: Box::new(|_, _, _| true),
+            from_daemon: Vec::new(),
+            daemon_ticks: true,
         }
     }
 
@@ -167,8 +177,8 @@ impl Harness {
         let mut keep = VecDeque::new();
         while let Some(item) = self.in_flight.pop_front() {
             if item.0 <= now {
-                let (_, to_daemon, i, h, m) = item;
-                if self.cut[i] {
+                let (_, to_daemon, i, h, mut m) = item;
+                if self.cut[i] || !(self.filter)(i, to_daemon, &mut m) {
                     continue;
                 }
                 if to_daemon {
@@ -200,13 +210,16 @@ impl Harness {
             }
         }
         // The daemon.
-        if now >= self.next_tick {
+        if self.daemon_ticks && now >= self.next_tick {
             self.next_tick = now + TICK;
             let unix = Duration::from_secs(1_800_000_000) + now;
             self.daemon.handle_tick(now, unix);
         }
         for i in 0..self.sims.len() {
             while let Some((h, m)) = self.daemon.poll_vehicle_transmit(i) {
+                if self.keep_log {
+                    self.from_daemon.push((i, now, m.clone()));
+                }
                 self.in_flight
                     .push_back((now + self.latency, false, i, h, m));
             }
@@ -217,5 +230,55 @@ impl Harness {
     pub fn truth(&self, i: usize) -> Vec3 {
         let p = self.sims[i].local_position();
         Vec3::new(p[0], p[1] + 5.0 * i as f64, p[2])
+    }
+}
+
+/// A command from a ground station (system 255) straight to a simulated
+/// vehicle: a pilot switching modes.
+pub fn pilot_command(h: &mut Harness, i: usize, command: mavlink::dialects::common::MavCmd, p: [f32; 7]) {
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let msg = MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: (i + 1) as u8,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let now = h.now;
+    h.sims[i].handle_message(now, &header, &msg);
+    // The ground station's ACK is not for the daemon: drop it.
+    while let Some((hh, m)) = h.sims[i].poll_transmit() {
+        if !matches!(m, MavMessage::COMMAND_ACK(_)) {
+            h.in_flight_push(true, i, hh, m);
+        }
+    }
+}
+
+impl Harness {
+    /// Queue a message in flight (towards the daemon or the vehicle).
+    pub fn in_flight_push(&mut self, to_daemon: bool, i: usize, h: MavHeader, m: MavMessage) {
+        self.in_flight.push_back((self.now + self.latency, to_daemon, i, h, m));
+    }
+
+    /// Every vehicle engaged (flying the field).
+    pub fn all_engaged(&self) -> bool {
+        self.daemon.vehicles().iter().all(|v| v.engaged())
+    }
+
+    /// Largest excursion outside the strict band of the truth positions.
+    pub fn max_excursion(&self, f: &Formation, c: Vec3) -> f64 {
+        (0..self.sims.len())
+            .map(|i| f.shape.excursion(f.shape.weighted_distance(&(self.truth(i) - c))))
+            .fold(0.0, f64::max)
     }
 }
