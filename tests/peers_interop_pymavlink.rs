@@ -2,10 +2,11 @@
 //! its signed `LOCAL_POSITION_NED` frames are accepted by our decoder, and
 //! ours are accepted by its signature check, byte for byte with the same key.
 //!
-//! `test.sh` sets `FORMATIOND_PYTHON` to an interpreter with pymavlink; the
-//! test then must run. Without the variable (a bare `cargo test`) the test
-//! reports that it was skipped.
+//! `test.sh` sets `FORMATIOND_PYTHON` to an interpreter with pymavlink;
+//! without it the test fails and says what to install.
 #![allow(clippy::unwrap_used)]
+
+mod interop_python;
 
 use std::process::Command;
 use std::time::Duration;
@@ -50,12 +51,9 @@ fn key() -> [u8; 32] {
     k
 }
 
-/// Runs the script, or `None` when no interpreter was configured.
-fn python(args: &[&str]) -> Option<String> {
-    let Ok(py) = std::env::var("FORMATIOND_PYTHON") else {
-        eprintln!("SKIPPED: FORMATIOND_PYTHON is not set (./test.sh sets it)");
-        return None;
-    };
+/// Runs the script with the interop interpreter; its trimmed output.
+fn python(args: &[&str]) -> String {
+    let py = interop_python::python();
     let out = Command::new(py)
         .arg("-c")
         .arg(SCRIPT)
@@ -67,7 +65,7 @@ fn python(args: &[&str]) -> Option<String> {
         "python failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    Some(String::from_utf8(out.stdout).unwrap().trim().to_string())
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
 }
 
 fn hex(bytes: &[u8]) -> String {
@@ -89,9 +87,7 @@ fn unix_of(ts: u64) -> Duration {
 #[test]
 fn pymavlink_signed_frames_are_accepted_and_tampering_is_caught() {
     let ts: u64 = 123_456_789_012;
-    let Some(out) = python(&["sign", &ts.to_string()]) else {
-        return;
-    };
+    let out = python(&["sign", &ts.to_string()]);
     let frame = unhex(&out);
     let policy = PeerPolicy {
         key: Some(key()),
@@ -129,13 +125,9 @@ fn our_signed_frames_pass_pymavlink_signature_check() {
     };
     let bytes = encode(&msg, 5, Some(&mut signer), now).unwrap();
     assert_eq!(signing_timestamp(now), signer.next_timestamp(now) - 1);
-    let Some(out) = python(&["verify", &hex(&bytes)]) else {
-        return;
-    };
+    let out = python(&["verify", &hex(&bytes)]);
     assert_eq!(out, "ok 23 191 True 98765 12.5 -3.25 -20.0 1.0 0.0 -0.5");
     // With another key pymavlink refuses the same bytes.
-    let Some(out) = python(&["verify", &hex(&bytes), &hex(&[9u8; 32])]) else {
-        return;
-    };
+    let out = python(&["verify", &hex(&bytes), &hex(&[9u8; 32])]);
     assert_eq!(out, "rejected BAD_DATA");
 }

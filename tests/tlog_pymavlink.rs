@@ -3,8 +3,10 @@
 //! same senders, same timestamps.
 //!
 //! Needs `FORMATIOND_PYTHON` pointing at a Python with pymavlink, as
-//! `./test.sh` sets up; without it the test says so and checks nothing else.
+//! `./test.sh` sets up; without it the test fails and says what to install.
 #![allow(clippy::unwrap_used)]
+
+mod interop_python;
 
 use std::process::Command;
 
@@ -30,10 +32,7 @@ while True:
 
 #[test]
 fn pymavlink_reads_our_tlog() {
-    let Ok(python) = std::env::var("FORMATIOND_PYTHON") else {
-        eprintln!("tlog_pymavlink: FORMATIOND_PYTHON not set (./test.sh sets it); not run");
-        return;
-    };
+    let python = interop_python::python();
     let dir = std::env::temp_dir().join(format!("formationd-tlog-py-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("flight.tlog");
