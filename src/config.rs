@@ -414,6 +414,7 @@ struct RawDaemon {
     control_socket: Option<PathBuf>,
     status_interval: Option<f64>,
     log: Option<PathBuf>,
+    tlog: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, Deserialize)]
@@ -529,8 +530,10 @@ pub struct DaemonSettings {
     pub control_socket: Option<PathBuf>,
     /// Status line period, seconds.
     pub status_interval: f64,
-    /// Fleet-frame CSV log.
+    /// Fleet-frame CSV log (the columns of `simulate --out`).
     pub log: Option<PathBuf>,
+    /// Directory for one `.tlog` per autopilot link.
+    pub tlog: Option<PathBuf>,
 }
 
 /// The fleet origin, WGS-84 degrees and metres AMSL.
@@ -1250,6 +1253,7 @@ impl Validator {
                 control_socket: d.control_socket.clone(),
                 status_interval,
                 log: d.log.clone(),
+                tlog: d.tlog.clone(),
             },
             fleet_origin,
             vehicles,

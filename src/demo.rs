@@ -17,7 +17,6 @@ use formationd_sitl::{Fleet, FleetConfig, Personality};
 use crate::config::{Config, Connection, FleetOrigin, Flight, VehicleEntry};
 use crate::daemon::Daemon;
 use crate::link::{self, LinkError, RunOptions, RunReport, Watch};
-use crate::log::{LogRow, LogWriter};
 use crate::progress::Progress;
 
 /// The built-in formation (the same text as `config/demo.toml`).
@@ -173,6 +172,7 @@ pub fn demo_config(
             control_socket: None,
             status_interval: crate::config::DEFAULT_STATUS_INTERVAL,
             log: None,
+            tlog: None,
         },
         fleet_origin: None,
         vehicles: Vec::new(),
@@ -197,9 +197,6 @@ struct DemoWatch {
     progress: Progress,
     formed_since: Option<Duration>,
     deadline: Duration,
-    log: Option<LogWriter>,
-    step: u64,
-    formation: crate::config::Formation,
 }
 
 impl Watch for DemoWatch {
@@ -213,37 +210,6 @@ impl Watch for DemoWatch {
                 if daemon.formed() { ", formed" } else { "" }
             ),
         );
-        if let Some(w) = self.log.as_mut() {
-            // Every 5th tick (4 Hz at 20 Hz) keeps the log small.
-            if self.step % 5 == 0 {
-                let (c, _) = daemon.centre(now, Duration::ZERO);
-                let f = &self.formation;
-                let (spacing, _) = f.spacing_for(n);
-                for v in daemon.vehicles() {
-                    if let Some(p) = v.fleet_position(now) {
-                        let vel = v.velocity().unwrap_or_default();
-                        let row = LogRow {
-                            step: self.step,
-                            t: now.as_secs_f64(),
-                            id: v.sysid() as u32,
-                            pos: [p.x, p.y, p.z],
-                            vel: [vel.x, vel.y, vel.z],
-                            centre: [c.x, c.y, c.z],
-                            r: f.shape.weighted_distance(&(p - c)),
-                            r_spacing: spacing,
-                            r_star: f.shape.r_star,
-                            r_in: f.shape.r_in(),
-                            r_out: f.shape.r_out(),
-                            gamma: f.shape.gamma,
-                            lambda: f.shape.lambda,
-                            dr_avoid: f.dr_avoid,
-                        };
-                        let _ = w.write_row(&row);
-                    }
-                }
-            }
-        }
-        self.step += 1;
         if daemon.formed() {
             let since = *self.formed_since.get_or_insert(now);
             if now.saturating_sub(since) >= HOLD_FORMED {
@@ -281,31 +247,25 @@ pub async fn run(
         lon: reference.lon_deg,
         alt: reference.alt_m,
     };
-    let config = demo_config(n, listen_base, send_base, origin)?;
+    let mut config = demo_config(n, listen_base, send_base, origin)?;
     let fleet = Fleet::spawn(fleet_cfg).await?;
     tracing::info!(
         "demo: {n} {:?} vehicles on 127.0.0.1:{listen_base}.. (daemon ports {send_base}..)",
         opts.personality
     );
     let log_path = opts.report.as_ref().map(|d| d.join("log.csv"));
-    let log = match (&opts.report, &log_path) {
-        (Some(dir), Some(p)) => {
-            std::fs::create_dir_all(dir)
-                .map_err(|e| DemoError::Report(format!("{}: {e}", dir.display())))?;
-            Some(
-                LogWriter::create(p)
-                    .map_err(|e| DemoError::Report(format!("{}: {e}", p.display())))?,
-            )
+    if let Some(dir) = &opts.report {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| DemoError::Report(format!("{}: {e}", dir.display())))?;
+        if let Some(flight) = config.flight.as_mut() {
+            flight.daemon.log = log_path.clone();
+            flight.daemon.tlog = Some(dir.join("tlog"));
         }
-        _ => None,
-    };
+    }
     let watch = DemoWatch {
         progress: Progress::new((opts.seconds * 1000.0) as u64, "demo"),
         formed_since: None,
         deadline: Duration::from_secs_f64(opts.seconds.max(1.0)),
-        log,
-        step: 0,
-        formation: config.formation,
     };
     let run = link::run(&config, RunOptions::default(), shutdown, watch).await;
     let _ = fleet.shutdown().await;

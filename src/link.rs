@@ -48,6 +48,14 @@ pub enum LinkError {
     /// A parameter is out of range.
     #[error("{0}")]
     Params(String),
+    /// A log file could not be created.
+    #[error("{}: {source}", path.display())]
+    Log {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
 }
 
 /// Options of `formationd run`.
@@ -110,6 +118,54 @@ struct Link {
     socket: Arc<UdpSocket>,
     remote: Option<SocketAddr>,
     seq: u8,
+    tlog: Option<crate::tlog::TlogWriter>,
+}
+
+fn unix_micros() -> u64 {
+    unix_now().as_micros() as u64
+}
+
+/// Append the fleet-frame rows of this tick to the CSV log.
+pub fn log_tick(
+    w: &mut crate::log::LogWriter,
+    step: u64,
+    now: Duration,
+    now_unix: Duration,
+    daemon: &Daemon,
+    formation: &crate::config::Formation,
+) -> std::io::Result<()> {
+    let (c, _) = daemon.centre(now, now_unix);
+    let f = formation;
+    let team = daemon
+        .vehicles()
+        .iter()
+        .filter(|v| v.fleet_position(now).is_some())
+        .count()
+        + daemon.peers().len();
+    let (spacing, _) = f.spacing_for(team.max(1));
+    for v in daemon.vehicles() {
+        if let Some(p) = v.fleet_position(now) {
+            let vel = v.velocity().unwrap_or_default();
+            let row = crate::log::LogRow {
+                step,
+                t: now.as_secs_f64(),
+                id: v.sysid() as u32,
+                pos: [p.x, p.y, p.z],
+                vel: [vel.x, vel.y, vel.z],
+                centre: [c.x, c.y, c.z],
+                r: f.shape.weighted_distance(&(p - c)),
+                r_spacing: spacing,
+                r_star: f.shape.r_star,
+                r_in: f.shape.r_in(),
+                r_out: f.shape.r_out(),
+                gamma: f.shape.gamma,
+                lambda: f.shape.lambda,
+                dr_avoid: f.dr_avoid,
+            };
+            w.write_row(&row)?;
+        }
+    }
+    Ok(())
 }
 
 fn unix_now() -> Duration {
@@ -121,16 +177,39 @@ fn unix_now() -> Duration {
 /// Decode every MAVLink frame of one datagram; returns how many bytes runs
 /// or frames were bad (0 for a clean datagram).
 pub fn decode_datagram(bytes: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)) -> u64 {
+    decode_datagram_raw(bytes, |h, m, _| sink(h, m))
+}
+
+/// [`decode_datagram`], also giving each frame's raw bytes (for the tlog).
+pub fn decode_datagram_raw(
+    bytes: &[u8],
+    mut sink: impl FnMut(MavHeader, MavMessage, &[u8]),
+) -> u64 {
+    use mavlink::{MAVLinkMessageRaw, Message as _};
     let mut reader = MavlinkReader::new(bytes);
     let mut good = 0u64;
     let mut bad = 0u64;
     // A datagram holds at most a few dozen frames; the bound keeps a
     // hostile one from costing more.
     for _ in 0..256 {
-        match reader.read_any_message::<MavMessage>() {
-            Ok((h, m)) => {
-                good += 1;
-                sink(h, m);
+        match reader.read_any_raw_message::<MavMessage>() {
+            Ok(raw) => {
+                let header = MavHeader {
+                    system_id: raw.system_id(),
+                    component_id: raw.component_id(),
+                    sequence: raw.sequence(),
+                };
+                match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+                    Ok(m) => {
+                        good += 1;
+                        let frame = match &raw {
+                            MAVLinkMessageRaw::V1(r) => r.raw_bytes(),
+                            MAVLinkMessageRaw::V2(r) => r.raw_bytes(),
+                        };
+                        sink(header, m, frame);
+                    }
+                    Err(_) => bad += 1,
+                }
             }
             Err(mavlink::error::MessageReadError::Io(_)) => break,
             Err(mavlink::error::MessageReadError::Parse(_)) => bad += 1,
@@ -338,10 +417,21 @@ pub async fn run(
                 }
             }
         });
+        let tlog = match &flight.daemon.tlog {
+            Some(dir) => {
+                let path = dir.join(format!("{}.tlog", v.name));
+                std::fs::create_dir_all(dir)
+                    .and_then(|_| crate::tlog::TlogWriter::create(&path))
+                    .map(Some)
+                    .map_err(|source| LinkError::Log { path, source })?
+            }
+            None => None,
+        };
         links.push(Link {
             socket,
             remote,
             seq: 0,
+            tlog,
         });
     }
     let mut peer_sock: Option<(Arc<UdpSocket>, Vec<SocketAddr>)> = None;
@@ -387,6 +477,18 @@ pub async fn run(
         None => None,
     };
 
+    let mut csv = match &flight.daemon.log {
+        Some(path) => {
+            Some(
+                crate::log::LogWriter::create(path).map_err(|source| LinkError::Log {
+                    path: path.clone(),
+                    source,
+                })?,
+            )
+        }
+        None => None,
+    };
+    let mut last_flush = Instant::now();
     let start = Instant::now();
     let period = Duration::from_secs_f64(1.0 / flight.daemon.rate_hz);
     let mut timer = tokio::time::interval(period);
@@ -428,7 +530,15 @@ pub async fn run(
                             }
                         }
                         let mut msgs = Vec::new();
-                        let bad = decode_datagram(&bytes, |h, m| msgs.push((h, m)));
+                        let tlog = links.get_mut(idx).and_then(|l| l.tlog.as_mut());
+                        let stamp = unix_micros();
+                        let bad = match tlog {
+                            Some(t) => decode_datagram_raw(&bytes, |h, m, raw| {
+                                let _ = t.write_frame(stamp, raw);
+                                msgs.push((h, m));
+                            }),
+                            None => decode_datagram(&bytes, |h, m| msgs.push((h, m))),
+                        };
                         report.bad_frames += bad;
                         for (h, m) in msgs {
                             if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
@@ -463,6 +573,23 @@ pub async fn run(
                     auto_started = true;
                 }
                 daemon.handle_tick(now, unix_now());
+                if let Some(w) = csv.as_mut() {
+                    if let Err(e) = log_tick(w, report.ticks, now, unix_now(), &daemon, &config.formation) {
+                        warn!("flight log: {e}; logging stops");
+                        csv = None;
+                    }
+                }
+                if tick_start.duration_since(last_flush) >= Duration::from_secs(1) {
+                    last_flush = tick_start;
+                    if let Some(w) = csv.as_mut() {
+                        let _ = w.flush();
+                    }
+                    for l in links.iter_mut() {
+                        if let Some(t) = l.tlog.as_mut() {
+                            let _ = t.flush();
+                        }
+                    }
+                }
                 report.ticks += 1;
                 flush(&mut daemon, &mut links, &mut buf);
                 let sent = Instant::now();
@@ -519,6 +646,14 @@ pub async fn run(
             }
         }
     }
+    if let Some(w) = csv.as_mut() {
+        let _ = w.flush();
+    }
+    for l in links.iter_mut() {
+        if let Some(t) = l.tlog.as_mut() {
+            let _ = t.flush();
+        }
+    }
     let end = start.elapsed();
     report.seconds = end.as_secs_f64();
     let stats = daemon.stats();
@@ -562,6 +697,9 @@ fn flush(daemon: &mut Daemon, links: &mut [Link], buf: &mut Vec<u8>) {
             link.seq = link.seq.wrapping_add(1);
             buf.clear();
             if mavlink::write_v2_msg(buf, h, &m).is_ok() {
+                if let Some(t) = link.tlog.as_mut() {
+                    let _ = t.write_frame(unix_micros(), buf);
+                }
                 if let Err(e) = link.socket.try_send_to(buf, remote) {
                     debug!("link {i}: send failed: {e}");
                 }

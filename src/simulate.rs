@@ -462,25 +462,6 @@ fn note_step(
     }
 }
 
-#[cfg(test)]
-#[allow(clippy::unwrap_used)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn splitmix_is_the_published_sequence() {
-        // First outputs for seed 1234567 (reference values of the algorithm).
-        let mut r = SplitMix64::new(1234567);
-        assert_eq!(r.next_u64(), 6457827717110365317);
-        assert_eq!(r.next_u64(), 3203168211198807973);
-        let mut r = SplitMix64::new(7);
-        for _ in 0..1000 {
-            let x = r.next_f64();
-            assert!((0.0..1.0).contains(&x));
-        }
-    }
-}
-
 /// `formationd simulate`: run with a progress display, writing the log to
 /// `out` and/or a report (log, figures, HTML page) into `report`.
 pub fn run_to_files(
@@ -504,7 +485,7 @@ pub fn run_to_files(
     let steps = config.simulate.as_ref().map(|s| s.steps).unwrap_or(0);
     let mut progress = crate::progress::Progress::new(steps, "simulate");
     let mut tick = |step: u64, _total: u64| {
-        if step % 100 == 0 || step == steps {
+        if step.is_multiple_of(100) || step == steps {
             progress.set(step, "");
         }
     };
@@ -563,4 +544,23 @@ pub fn run_to_files(
         eprintln!("report: {}", page.display());
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitmix_is_the_published_sequence() {
+        // First outputs for seed 1234567 (reference values of the algorithm).
+        let mut r = SplitMix64::new(1234567);
+        assert_eq!(r.next_u64(), 6457827717110365317);
+        assert_eq!(r.next_u64(), 3203168211198807973);
+        let mut r = SplitMix64::new(7);
+        for _ in 0..1000 {
+            let x = r.next_f64();
+            assert!((0.0..1.0).contains(&x));
+        }
+    }
 }

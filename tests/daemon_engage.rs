@@ -16,7 +16,10 @@ fn secs(s: u64) -> Duration {
 }
 
 fn in_field(h: &Harness) -> bool {
-    h.daemon.vehicles().iter().all(|v| v.phase() == &Phase::Field)
+    h.daemon
+        .vehicles()
+        .iter()
+        .all(|v| v.phase() == &Phase::Field)
 }
 
 #[test]
@@ -24,7 +27,11 @@ fn px4_auto_sequence_streams_arms_switches_and_climbs() {
     let mut h = Harness::new(1, Personality::Px4, Engage::Auto);
     h.keep_log = true;
     h.daemon.start_auto(Duration::ZERO);
-    assert!(h.run_until(secs(30), in_field), "{:?}", h.daemon.vehicles()[0].phase());
+    assert!(
+        h.run_until(secs(30), in_field),
+        "{:?}",
+        h.daemon.vehicles()[0].phase()
+    );
     // Zero-velocity setpoints for 1.5 s came before the arm command.
     let log = &h.from_daemon;
     let arm_at = log
@@ -37,7 +44,10 @@ fn px4_auto_sequence_streams_arms_switches_and_climbs() {
         .find(|(_, _, m)| matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)))
         .map(|(_, t, _)| *t)
         .unwrap();
-    assert!(arm_at - first_sp >= Duration::from_millis(1450), "{first_sp:?} {arm_at:?}");
+    assert!(
+        arm_at - first_sp >= Duration::from_millis(1450),
+        "{first_sp:?} {arm_at:?}"
+    );
     for (_, t, m) in log {
         if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = m {
             if *t < arm_at {
@@ -50,7 +60,11 @@ fn px4_auto_sequence_streams_arms_switches_and_climbs() {
     assert!(!log.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF)));
     assert!(h.sims[0].armed());
     assert_eq!(h.daemon.vehicles()[0].mode(), Some(FlightMode::Offboard));
-    assert!(-h.sims[0].local_position()[2] >= 4.5, "{:?}", h.sims[0].local_position());
+    assert!(
+        -h.sims[0].local_position()[2] >= 4.5,
+        "{:?}",
+        h.sims[0].local_position()
+    );
 }
 
 #[test]
@@ -58,7 +72,11 @@ fn ardupilot_auto_sequence_guided_arm_takeoff_then_field() {
     let mut h = Harness::new(1, Personality::ArduPilot, Engage::Auto);
     h.keep_log = true;
     h.daemon.start_auto(Duration::ZERO);
-    assert!(h.run_until(secs(30), in_field), "{:?}", h.daemon.vehicles()[0].phase());
+    assert!(
+        h.run_until(secs(30), in_field),
+        "{:?}",
+        h.daemon.vehicles()[0].phase()
+    );
     let order: Vec<MavCmd> = h
         .from_daemon
         .iter()
@@ -66,7 +84,9 @@ fn ardupilot_auto_sequence_guided_arm_takeoff_then_field() {
             MavMessage::COMMAND_LONG(c)
                 if matches!(
                     c.command,
-                    MavCmd::MAV_CMD_DO_SET_MODE | MavCmd::MAV_CMD_COMPONENT_ARM_DISARM | MavCmd::MAV_CMD_NAV_TAKEOFF
+                    MavCmd::MAV_CMD_DO_SET_MODE
+                        | MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                        | MavCmd::MAV_CMD_NAV_TAKEOFF
                 ) =>
             {
                 Some(c.command)
@@ -76,7 +96,11 @@ fn ardupilot_auto_sequence_guided_arm_takeoff_then_field() {
         .collect();
     assert_eq!(
         order,
-        vec![MavCmd::MAV_CMD_DO_SET_MODE, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, MavCmd::MAV_CMD_NAV_TAKEOFF]
+        vec![
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavCmd::MAV_CMD_NAV_TAKEOFF
+        ]
     );
     // The take-off altitude is relative, in param7.
     let to = h.from_daemon.iter().find_map(|(_, _, m)| match m {
@@ -103,7 +127,11 @@ fn a_refused_arm_is_retried_with_back_off_and_then_succeeds() {
         true
     });
     h.daemon.start_auto(Duration::ZERO);
-    assert!(h.run_until(secs(40), in_field), "{:?}", h.daemon.vehicles()[0].phase());
+    assert!(
+        h.run_until(secs(40), in_field),
+        "{:?}",
+        h.daemon.vehicles()[0].phase()
+    );
     assert_eq!(h.daemon.vehicles()[0].counters().refusals, 2);
     let arms: Vec<Duration> = h
         .from_daemon
@@ -131,7 +159,11 @@ fn lost_acks_are_resent_until_answered() {
         true
     });
     h.daemon.start_auto(Duration::ZERO);
-    assert!(h.run_until(secs(40), in_field), "{:?}", h.daemon.vehicles()[0].phase());
+    assert!(
+        h.run_until(secs(40), in_field),
+        "{:?}",
+        h.daemon.vehicles()[0].phase()
+    );
     let modes = h
         .from_daemon
         .iter()
@@ -148,10 +180,14 @@ fn a_refusal_that_persists_leaves_the_vehicle_on_the_ground_with_the_reason() {
     // back as a denial of the arm.
     h.filter = Box::new(|_, to_daemon, m| {
         match m {
-            MavMessage::COMMAND_LONG(c) if !to_daemon && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+            MavMessage::COMMAND_LONG(c)
+                if !to_daemon && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM =>
+            {
                 c.command = MavCmd::MAV_CMD_DO_SET_SERVO;
             }
-            MavMessage::COMMAND_ACK(a) if to_daemon && a.command == MavCmd::MAV_CMD_DO_SET_SERVO => {
+            MavMessage::COMMAND_ACK(a)
+                if to_daemon && a.command == MavCmd::MAV_CMD_DO_SET_SERVO =>
+            {
                 a.command = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
                 a.result = MavResult::MAV_RESULT_DENIED;
             }
@@ -160,10 +196,15 @@ fn a_refusal_that_persists_leaves_the_vehicle_on_the_ground_with_the_reason() {
         true
     });
     h.daemon.start_auto(Duration::ZERO);
-    let failed = h.run_until(secs(60), |h| matches!(h.daemon.vehicles()[0].phase(), Phase::Failed(_)));
+    let failed = h.run_until(secs(60), |h| {
+        matches!(h.daemon.vehicles()[0].phase(), Phase::Failed(_))
+    });
     assert!(failed, "{:?}", h.daemon.vehicles()[0].phase());
     match h.daemon.vehicles()[0].phase() {
-        Phase::Failed(why) => assert!(why.contains("refused arming") && why.contains("denied"), "{why}"),
+        Phase::Failed(why) => assert!(
+            why.contains("refused arming") && why.contains("denied"),
+            "{why}"
+        ),
         _ => unreachable!(),
     }
     assert!(!h.sims[0].armed());
@@ -180,8 +221,18 @@ fn manual_engage_never_arms_and_engages_when_the_pilot_switches() {
     assert!(!h.from_daemon.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if matches!(c.command, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM | MavCmd::MAV_CMD_DO_SET_MODE))));
     // Streaming all along, so the pilot can switch to OFFBOARD.
     assert!(h.daemon.vehicles()[0].counters().setpoints > 150);
-    pilot_command(&mut h, 0, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-    pilot_command(&mut h, 0, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    pilot_command(
+        &mut h,
+        0,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    pilot_command(
+        &mut h,
+        0,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
     assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[0].engaged()));
 }
 
@@ -192,17 +243,27 @@ fn pilot_override_releases_and_only_resume_re_engages() {
     h.daemon.start_auto(Duration::ZERO);
     assert!(h.run_until(secs(40), |h| h.all_engaged()));
     // The pilot switches vehicle 1 to AUTO.LOITER.
-    pilot_command(&mut h, 0, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+    pilot_command(
+        &mut h,
+        0,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+    );
     assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[0].released()));
     let mark = h.from_daemon.len();
     h.run_for(secs(20));
     // No mode command for it while released; it is still shared as a team member.
-    assert!(!h.from_daemon[mark..].iter().any(|(i, _, m)| *i == 0 && matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE)));
+    assert!(!h.from_daemon[mark..].iter().any(|(i, _, m)| *i == 0
+        && matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE)));
     assert!(h.daemon.vehicles()[0].released());
     assert_eq!(h.sims[0].mode().name(Personality::Px4), "AUTO.LOITER");
-    assert!(h.daemon.vehicles()[1].engaged(), "the other vehicle stays engaged");
+    assert!(
+        h.daemon.vehicles()[1].engaged(),
+        "the other vehicle stays engaged"
+    );
     // An operator resume re-engages it.
-    h.daemon.operator(h.now, Some(0), formationd::vehicle::Operator::Resume);
+    h.daemon
+        .operator(h.now, Some(0), formationd::vehicle::Operator::Resume);
     assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[0].engaged()));
 }
 
@@ -213,7 +274,9 @@ fn autopilot_offboard_loss_failsafe_is_a_release_too() {
     assert!(h.run_until(secs(40), |h| h.all_engaged()));
     // Setpoints stop reaching the vehicle (but telemetry flows): after
     // COM_OF_LOSS_T PX4 falls back to AUTO.LOITER on its own.
-    h.filter = Box::new(|_, to_daemon, m| to_daemon || !matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)));
+    h.filter = Box::new(|_, to_daemon, m| {
+        to_daemon || !matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))
+    });
     assert!(h.run_until(secs(10), |h| h.daemon.vehicles()[0].released()));
     // Even when the stream is back the daemon does not switch it back.
     h.filter = Box::new(|_, _, _| true);

@@ -25,7 +25,10 @@ fn nothing_is_sent_on_a_udpin_link_before_the_autopilot_heartbeat() {
     });
     v.start_auto(Duration::ZERO);
     for k in 0..100 {
-        v.handle_tick(Duration::from_millis(50 * k), Some(Vec3::new(1.0, 0.0, 0.0)));
+        v.handle_tick(
+            Duration::from_millis(50 * k),
+            Some(Vec3::new(1.0, 0.0, 0.0)),
+        );
     }
     assert!(v.poll_transmit().is_none());
     assert_eq!(v.link(), LinkPhase::AwaitHeartbeat);
@@ -77,7 +80,8 @@ fn stale_position_gives_zero_then_hold_and_fresh_data_resumes_only_the_stream() 
     h.daemon.start_auto(Duration::ZERO);
     assert!(h.run_until(secs(40), |h| h.all_engaged()));
     // Positions stop arriving; heartbeats go on.
-    h.filter = Box::new(|_, to_daemon, m| !(to_daemon && matches!(m, MavMessage::LOCAL_POSITION_NED(_))));
+    h.filter =
+        Box::new(|_, to_daemon, m| !(to_daemon && matches!(m, MavMessage::LOCAL_POSITION_NED(_))));
     let mark = h.from_daemon.len();
     h.run_for(Duration::from_millis(1500));
     // Zero velocity after position_timeout, before hold_after.
@@ -89,11 +93,18 @@ fn stale_position_gives_zero_then_hold_and_fresh_data_resumes_only_the_stream() 
         })
         .collect();
     let t_stale = h.now - Duration::from_millis(1500) + Duration::from_millis(600);
-    assert!(sps.iter().filter(|s| s.0 > t_stale).all(|s| (s.1, s.2, s.3) == (0.0, 0.0, 0.0)), "{sps:?}");
+    assert!(
+        sps.iter()
+            .filter(|s| s.0 > t_stale)
+            .all(|s| (s.1, s.2, s.3) == (0.0, 0.0, 0.0)),
+        "{sps:?}"
+    );
     assert_eq!(h.daemon.vehicles()[0].phase(), &Phase::Field);
     // After hold_after (2 s) the daemon commands hold.
-    assert!(h.run_until(secs(2), |h| h.daemon.vehicles()[0].phase() == &Phase::Holding));
-    assert!(h.run_until(secs(2), |h| h.daemon.vehicles()[0].mode() == Some(FlightMode::Hold)));
+    assert!(h.run_until(secs(2), |h| h.daemon.vehicles()[0].phase()
+        == &Phase::Holding));
+    assert!(h.run_until(secs(2), |h| h.daemon.vehicles()[0].mode()
+        == Some(FlightMode::Hold)));
     // Data returns: setpoints flow again, the mode stays hold.
     h.filter = Box::new(|_, _, _| true);
     let before = h.daemon.vehicles()[0].counters().setpoints;
@@ -111,7 +122,8 @@ fn link_loss_makes_an_obstacle_then_the_link_is_handshaken_again() {
     assert!(h.run_until(secs(60), |h| h.all_engaged()));
     let last = h.daemon.vehicles()[1].last_fleet_position().unwrap().1;
     h.cut[1] = true;
-    assert!(h.run_until(secs(3), |h| h.daemon.vehicles()[1].link() == LinkPhase::Lost));
+    assert!(h.run_until(secs(3), |h| h.daemon.vehicles()[1].link()
+        == LinkPhase::Lost));
     let sent_before = h.daemon.vehicles()[1].counters().setpoints;
     h.run_for(secs(3));
     // No setpoints while lost.
@@ -120,13 +132,19 @@ fn link_loss_makes_an_obstacle_then_the_link_is_handshaken_again() {
     // radius of an obstacle (dr_avoid at least).
     for k in [0usize, 2] {
         let p = h.daemon.vehicles()[k].fleet_position(h.now).unwrap();
-        assert!((p - last).norm() >= formation().dr_avoid, "vehicle {k} at {p:?}, obstacle at {last:?}");
+        assert!(
+            (p - last).norm() >= formation().dr_avoid,
+            "vehicle {k} at {p:?}, obstacle at {last:?}"
+        );
     }
     // It comes back: heartbeat first, then streams requested again, then Up.
     h.cut[1] = false;
     let mark = h.from_daemon.len();
     assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[1].link() == LinkPhase::Up));
-    let again: Vec<_> = h.from_daemon[mark..].iter().filter(|(i, _, _)| *i == 1).collect();
+    let again: Vec<_> = h.from_daemon[mark..]
+        .iter()
+        .filter(|(i, _, _)| *i == 1)
+        .collect();
     assert!(again.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == mavlink::dialects::common::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)));
     assert!(again.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == mavlink::dialects::common::MavCmd::MAV_CMD_REQUEST_MESSAGE)));
 }
@@ -142,14 +160,20 @@ fn a_silent_peer_becomes_an_obstacle_then_is_forgotten() {
     for k in 0..40u32 {
         h.run_for(Duration::from_millis(50));
         let bytes = peerwire::encode(
-            &PeerMessage { sysid: 9, time_boot_ms: 1000 + 50 * k, pos: peer, vel: Vec3::zeros() },
+            &PeerMessage {
+                sysid: 9,
+                time_boot_ms: 1000 + 50 * k,
+                pos: peer,
+                vel: Vec3::zeros(),
+            },
             k as u8,
             None,
             Duration::from_secs(1_800_000_000),
         )
         .unwrap();
         let now = h.now;
-        h.daemon.handle_peer_datagram(now, Duration::from_secs(1_800_000_000) + now, &bytes);
+        h.daemon
+            .handle_peer_datagram(now, Duration::from_secs(1_800_000_000) + now, &bytes);
     }
     let snap = h.daemon.peers().clone().snapshot(h.now);
     assert_eq!(snap.active.len(), 1);
@@ -168,12 +192,21 @@ fn a_silent_peer_becomes_an_obstacle_then_is_forgotten() {
 fn moving(feedforward: bool) -> (Harness, Vec3) {
     let start = Vec3::new(0.0, 7.5, -30.0);
     let centre = CentreMotion::Waypoints {
-        points: vec![start, start + Vec3::new(60.0, 0.0, 0.0), start + Vec3::new(60.0, 40.0, 0.0)],
+        points: vec![
+            start,
+            start + Vec3::new(60.0, 0.0, 0.0),
+            start + Vec3::new(60.0, 40.0, 0.0),
+        ],
         speed: 1.0,
         looped: false,
         start: WaypointStart::WhenFormed,
     };
-    let h = Harness::with(4, Personality::Px4, Engage::Auto, core(formation(), centre, feedforward));
+    let h = Harness::with(
+        4,
+        Personality::Px4,
+        Engage::Auto,
+        core(formation(), centre, feedforward),
+    );
     (h, start)
 }
 
@@ -182,7 +215,10 @@ fn moving(feedforward: bool) -> (Harness, Vec3) {
 fn moving_lag(feedforward: bool) -> f64 {
     let (mut h, _) = moving(feedforward);
     h.daemon.start_auto(Duration::ZERO);
-    assert!(h.run_until(secs(90), |h| h.daemon.formed_at().is_some()), "never formed");
+    assert!(
+        h.run_until(secs(90), |h| h.daemon.formed_at().is_some()),
+        "never formed"
+    );
     let f = formation();
     let mut worst = 0.0f64;
     // 100 s of path at 1 m/s.
@@ -192,7 +228,11 @@ fn moving_lag(feedforward: bool) -> f64 {
         worst = worst.max(h.max_excursion(&f, c));
     }
     let (c, v) = h.daemon.centre(h.now, Duration::ZERO);
-    assert_eq!(v, Vec3::zeros(), "the centre should have stopped at the end");
+    assert_eq!(
+        v,
+        Vec3::zeros(),
+        "the centre should have stopped at the end"
+    );
     assert!((c - Vec3::new(60.0, 47.5, -30.0)).norm() < 1e-9);
     worst
 }

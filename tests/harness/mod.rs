@@ -19,6 +19,9 @@ use mavlink::MavHeader;
 /// The SITL fleet's reference point (PX4 SITL's default home).
 pub const REFERENCE: (f64, f64, f64) = (47.397742, 8.545594, 488.0);
 
+/// Sees every message in flight: (vehicle index, towards the daemon?, message).
+pub type Filter = Box<dyn FnMut(usize, bool, &mut MavMessage) -> bool>;
+
 /// Harness time step.
 pub const STEP: Duration = Duration::from_millis(5);
 
@@ -41,7 +44,7 @@ pub struct Harness {
     pub keep_log: bool,
     /// Sees every message (vehicle index, towards the daemon?, message) and
     /// may change it; returning false drops it.
-    pub filter: Box<dyn FnMut(usize, bool, &mut MavMessage) -> bool>,
+    pub filter: Filter,
     /// Messages the daemon sent, per vehicle, when `keep_log` is set.
     pub from_daemon: Vec<(usize, Duration, MavMessage)>,
     /// Whether the daemon ticks (tests of the bare state machine turn it off).
@@ -201,7 +204,7 @@ impl Harness {
             while let Some((h, m)) = s.poll_transmit() {
                 if matches!(m, MavMessage::COMMAND_ACK(_)) && self.drop_acks[i] > 0 {
                     acks += 1;
-                    if acks % self.drop_acks[i] == 0 {
+                    if acks.is_multiple_of(self.drop_acks[i]) {
                         continue;
                     }
                 }
@@ -235,7 +238,12 @@ impl Harness {
 
 /// A command from a ground station (system 255) straight to a simulated
 /// vehicle: a pilot switching modes.
-pub fn pilot_command(h: &mut Harness, i: usize, command: mavlink::dialects::common::MavCmd, p: [f32; 7]) {
+pub fn pilot_command(
+    h: &mut Harness,
+    i: usize,
+    command: mavlink::dialects::common::MavCmd,
+    p: [f32; 7],
+) {
     let header = MavHeader {
         system_id: 255,
         component_id: 190,
@@ -267,7 +275,8 @@ pub fn pilot_command(h: &mut Harness, i: usize, command: mavlink::dialects::comm
 impl Harness {
     /// Queue a message in flight (towards the daemon or the vehicle).
     pub fn in_flight_push(&mut self, to_daemon: bool, i: usize, h: MavHeader, m: MavMessage) {
-        self.in_flight.push_back((self.now + self.latency, to_daemon, i, h, m));
+        self.in_flight
+            .push_back((self.now + self.latency, to_daemon, i, h, m));
     }
 
     /// Every vehicle engaged (flying the field).
@@ -278,7 +287,10 @@ impl Harness {
     /// Largest excursion outside the strict band of the truth positions.
     pub fn max_excursion(&self, f: &Formation, c: Vec3) -> f64 {
         (0..self.sims.len())
-            .map(|i| f.shape.excursion(f.shape.weighted_distance(&(self.truth(i) - c))))
+            .map(|i| {
+                f.shape
+                    .excursion(f.shape.weighted_distance(&(self.truth(i) - c)))
+            })
             .fold(0.0, f64::max)
     }
 }
