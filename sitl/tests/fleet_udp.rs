@@ -380,3 +380,53 @@ fn overlapping_ranges_are_refused_naming_bases_that_work() {
     .validate()
     .is_ok());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn latency_delays_both_directions_and_incoming_loss_drops_commands() {
+    let cfg = FleetConfig {
+        vehicles: 1,
+        personality: Personality::ArduPilot,
+        listen_base: 0,
+        send_base: 1,
+        bind: LOCALHOST,
+        latency: Duration::from_millis(150),
+        ..FleetConfig::default()
+    };
+    let h = Fleet::spawn(cfg).await.unwrap();
+    let vehicle = h.local_addrs()[0];
+    let c = UdpSocket::bind((LOCALHOST, 0)).await.unwrap();
+    let t0 = Instant::now();
+    c.send_to(&frame(&arm(1)), vehicle).await.unwrap();
+    assert!(
+        recv_until(&c, |_, m| matches!(m, MavMessage::COMMAND_ACK(_)))
+            .await
+            .is_some()
+    );
+    assert!(
+        t0.elapsed() >= Duration::from_millis(300),
+        "round trip {:?}",
+        t0.elapsed()
+    );
+    assert!(h.snapshot(1).await.unwrap().armed);
+
+    // Every incoming datagram lost: a disarm never arrives.
+    h.set_latency(Duration::ZERO);
+    h.set_loss(100.0, 0.0);
+    let disarm = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 0.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let before = h.vehicle_stats(1).await.unwrap().lost_in;
+    for _ in 0..5 {
+        c.send_to(&frame(&disarm), vehicle).await.unwrap();
+    }
+    wait_for_stats(&h, 1, |s| s.lost_in >= before + 5).await;
+    assert!(
+        h.snapshot(1).await.unwrap().armed,
+        "no lost command took effect"
+    );
+    h.shutdown().await;
+}
