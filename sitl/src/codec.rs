@@ -60,11 +60,36 @@ fn crc(bytes: &[u8], extra: u8) -> u16 {
     mavlink::calculate_crc(bytes, extra)
 }
 
+/// A valid COMMAND_LONG or COMMAND_INT whose command id the common dialect
+/// does not know (so it cannot become a [`MavMessage`]). Autopilots answer
+/// these with `MAV_RESULT_UNSUPPORTED`; see [`encode_raw_command_ack`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownCommand {
+    /// Sender.
+    pub header: MavHeader,
+    /// The command id.
+    pub command: u16,
+    /// Addressed system.
+    pub target_system: u8,
+    /// Addressed component.
+    pub target_component: u8,
+}
+
 /// Decode every frame in one datagram. Valid messages are passed to `sink`
 /// in order; everything else is counted in the returned stats. After a bad
 /// candidate the scan resumes one byte later, so a valid frame hidden behind
 /// garbage is still found.
-pub fn decode_datagram(buf: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)) -> DecodeStats {
+pub fn decode_datagram(buf: &[u8], sink: impl FnMut(MavHeader, MavMessage)) -> DecodeStats {
+    decode_datagram_with(buf, sink, |_| {})
+}
+
+/// [`decode_datagram`], also reporting commands with ids outside the dialect
+/// to `unknown` (they are counted in `bad_payload` as well).
+pub fn decode_datagram_with(
+    buf: &[u8],
+    mut sink: impl FnMut(MavHeader, MavMessage),
+    mut unknown: impl FnMut(UnknownCommand),
+) -> DecodeStats {
     let mut st = DecodeStats::default();
     let mut i = 0usize;
     while i < buf.len() {
@@ -139,11 +164,65 @@ pub fn decode_datagram(buf: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)) 
                 sink(header, msg);
             }
             Err(mavlink::error::ParserError::UnknownMessage { .. }) => st.unknown_message += 1,
+            Err(mavlink::error::ParserError::InvalidEnum {
+                enum_type: "MavCmd",
+                ..
+            }) if msgid == MSG_COMMAND_INT || msgid == MSG_COMMAND_LONG => {
+                st.bad_payload += 1;
+                // COMMAND_LONG and COMMAND_INT both carry the command at
+                // bytes 28..30 and the targets at 30 and 31 (MAVLink 2
+                // trailing zeros restored).
+                let byte = |k: usize| payload.get(k).copied().unwrap_or(0);
+                unknown(UnknownCommand {
+                    header: MavHeader {
+                        system_id: u32::from(sysid),
+                        component_id: compid,
+                        sequence: seq,
+                    },
+                    command: u16::from_le_bytes([byte(28), byte(29)]),
+                    target_system: byte(30),
+                    target_component: byte(31),
+                });
+            }
             Err(_) => st.bad_payload += 1,
         }
         i = frame_end;
     }
     st
+}
+
+const MSG_COMMAND_INT: u32 = 75;
+const MSG_COMMAND_LONG: u32 = 76;
+const MSG_COMMAND_ACK: u32 = 77;
+
+/// Append a MAVLink 2 COMMAND_ACK for a command id outside the dialect
+/// (which [`MavMessage`] cannot represent), built byte by byte.
+pub fn encode_raw_command_ack(out: &mut Vec<u8>, header: MavHeader, command: u16, result: u8) {
+    let [lo, hi] = command.to_le_bytes();
+    let sysid = u8::try_from(header.system_id).unwrap_or(u8::MAX);
+    let mut f = vec![
+        STX_V2,
+        3,
+        0,
+        0,
+        header.sequence,
+        sysid,
+        header.component_id,
+        MSG_COMMAND_ACK as u8,
+        0,
+        0,
+        lo,
+        hi,
+        result,
+    ];
+    // MAVLink 2 drops trailing zero bytes of the payload (keeping one).
+    while f.len() > 11 && f.last() == Some(&0) {
+        f.pop();
+        f[1] -= 1;
+    }
+    let c = crc(&f[1..], MavMessage::extra_crc(MSG_COMMAND_ACK));
+    f.extend_from_slice(&c.to_le_bytes());
+    out.extend_from_slice(&f);
 }
 
 /// Append `msg` as one MAVLink 2 frame to `out`.
@@ -252,6 +331,68 @@ mod tests {
         let (msgs, st) = decode_all(&f);
         assert!(msgs.is_empty());
         assert!(st.bad_payload >= 1);
+    }
+
+    #[test]
+    fn commands_outside_the_dialect_are_reported_and_acked_raw() {
+        // A COMMAND_LONG frame for command 42_999 (not in common).
+        let mut payload = vec![0u8; 33];
+        payload[28..30].copy_from_slice(&42_999u16.to_le_bytes());
+        payload[30] = 3;
+        payload[31] = 1;
+        let mut f = vec![STX_V2, payload.len() as u8, 0, 0, 9, 255, 190, 76, 0, 0];
+        f.extend_from_slice(&payload);
+        let c = crc(&f[1..], MavMessage::extra_crc(76));
+        f.extend_from_slice(&c.to_le_bytes());
+        let mut seen = Vec::new();
+        let st = decode_datagram_with(&f, |_, _| panic!("not decodable"), |u| seen.push(u));
+        assert_eq!(st.bad_payload, 1);
+        assert_eq!(seen.len(), 1);
+        assert_eq!(
+            (
+                seen[0].command,
+                seen[0].target_system,
+                seen[0].target_component
+            ),
+            (42_999, 3, 1)
+        );
+        // The raw ACK is a valid COMMAND_ACK frame carrying that id.
+        let mut ack = Vec::new();
+        encode_raw_command_ack(
+            &mut ack,
+            MavHeader {
+                system_id: 3,
+                component_id: 1,
+                sequence: 4,
+            },
+            42_999,
+            3,
+        );
+        let mut raw = None;
+        let st = decode_datagram_with(&ack, |_, _| {}, |_| {});
+        // 42_999 is no MavCmd either, so the typed decoder refuses it; check
+        // the frame by hand: valid CRC, id 77, payload = command, result.
+        assert_eq!(st.bad_crc + st.truncated, 0, "{st:?}");
+        if ack[7] == 77 {
+            raw = Some((u16::from_le_bytes([ack[10], ack[11]]), ack[12]));
+        }
+        assert_eq!(raw, Some((42_999, 3)));
+        // A known command id through the same encoder decodes as COMMAND_ACK.
+        let mut ack = Vec::new();
+        encode_raw_command_ack(
+            &mut ack,
+            MavHeader {
+                system_id: 3,
+                component_id: 1,
+                sequence: 4,
+            },
+            400,
+            3,
+        );
+        let (msgs, _) = decode_all(&ack);
+        assert!(
+            matches!(&msgs[0].1, MavMessage::COMMAND_ACK(a) if a.command as u16 == 400 && a.result as u8 == 3)
+        );
     }
 
     proptest! {

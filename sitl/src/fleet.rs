@@ -40,6 +40,9 @@ use crate::kinematics::Kinematics;
 use crate::rng::SplitMix64;
 use crate::vehicle::{Mode, Noise, Personality, SimVehicle, Telemetry, VehicleConfig};
 
+/// `MAV_RESULT_UNSUPPORTED`.
+const UNSUPPORTED: u8 = 3;
+
 /// Most vehicles one MAVLink network can hold besides a GCS.
 pub const MAX_VEHICLES: usize = 254;
 /// PX4 SITL's first vehicle listens here.
@@ -653,13 +656,31 @@ impl Link {
         }
         let latency = self.faults.latency();
         let mut got = Vec::new();
-        let st = codec::decode_datagram(bytes, |h, m| got.push((h, m)));
+        let mut unknown = Vec::new();
+        let st = codec::decode_datagram_with(bytes, |h, m| got.push((h, m)), |u| unknown.push(u));
         self.stats.decode.add(&st);
         if st.rejected() > 0 {
             self.vehicle.note_bad_frames(st.rejected());
         }
         if !got.is_empty() && self.personality == Personality::ArduPilot {
             self.remote = Some(from);
+        }
+        if !unknown.is_empty() && self.personality == Personality::ArduPilot {
+            self.remote = Some(from);
+        }
+        for u in unknown {
+            // Commands outside the dialect: answered UNSUPPORTED, raw.
+            if let (Some(h), Some(to)) = (self.vehicle.handle_unknown_command(now, &u), self.remote)
+            {
+                if self.rng.chance_pct(self.faults.loss_out()) {
+                    self.stats.lost_out += 1;
+                    continue;
+                }
+                let mut b = Vec::with_capacity(16);
+                codec::encode_raw_command_ack(&mut b, h, u.command, UNSUPPORTED);
+                let at = (now + latency).max(self.outbox.back().map(|e| e.0).unwrap_or_default());
+                self.outbox.push_back((at, b, to));
+            }
         }
         for (h, m) in got {
             if latency.is_zero() && self.inbox.is_empty() {

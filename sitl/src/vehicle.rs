@@ -826,6 +826,29 @@ impl SimVehicle {
         }
     }
 
+    /// A COMMAND_LONG/COMMAND_INT whose id is outside the common dialect (the
+    /// driver found it with [`crate::codec::decode_datagram_with`]). Returns
+    /// the header (with this vehicle's next sequence number) for the
+    /// `MAV_RESULT_UNSUPPORTED` ACK the driver must send, or None when the
+    /// command is not for this vehicle or the vehicle is silent.
+    pub fn handle_unknown_command(
+        &mut self,
+        now: Duration,
+        cmd: &crate::codec::UnknownCommand,
+    ) -> Option<MavHeader> {
+        self.advance(now);
+        if !self.alive() || !self.addressed(cmd.target_system, cmd.target_component) {
+            return None;
+        }
+        self.counters.messages_in += 1;
+        self.counters.commands += 1;
+        self.counters.messages_out += 1;
+        let mut h = self.header();
+        h.sequence = self.sequence;
+        self.sequence = self.sequence.wrapping_add(1);
+        Some(h)
+    }
+
     // ----- internals ---------------------------------------------------
 
     fn addressed(&self, target_system: u8, target_component: u8) -> bool {

@@ -195,6 +195,12 @@ def main():
     if lp1 is not None and lp2 is not None:
         check(abs(lp1.y - lp2.y) < 0.01, "both report local east %.2f / %.2f: the shared-frame trap" % (lp1.y, lp2.y))
 
+    # 3b. Every COMMAND_LONG is answered: unknown ones, in or outside the
+    # common dialect, with MAV_RESULT_UNSUPPORTED (3).
+    for cmd in (mavlink.MAV_CMD_DO_CHANGE_SPEED, 42999):
+        r = v1.command(cmd)
+        check(r == 3, "command %d answered UNSUPPORTED (%s)" % (cmd, r))
+
     # 4. A parameter.
     name, expect = ("COM_OF_LOSS_T", 1.0) if px4 else ("GUID_TIMEOUT", 3.0)
     v1.conn.mav.param_request_read_send(1, 1, name.encode(), -1)
