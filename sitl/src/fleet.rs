@@ -566,7 +566,14 @@ impl Link {
         mut shutdown: watch::Receiver<bool>,
     ) -> VehicleStats {
         let mut buf = vec![0u8; 4096];
+        // Receive errors with nothing else in between; a socket that only
+        // errors is backed off from, so that it cannot spin the loop (one
+        // ICMP error per datagram sent to nobody resets at the next timer).
+        let mut errors_in_a_row = 0u32;
         loop {
+            if errors_in_a_row >= 10 {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
             let now = self.start.elapsed();
             self.service(now).await;
             let wake = self.next_wake();
@@ -577,12 +584,17 @@ impl Link {
             tokio::select! {
                 r = self.sock.recv_from(&mut buf) => match r {
                     Ok((n, from)) => {
+                        errors_in_a_row = 0;
                         let now = self.start.elapsed();
                         self.on_datagram(now, buf.get(..n).unwrap_or(&[]), from);
                     }
-                    Err(_) => self.stats.recv_errors += 1,
+                    Err(_) => {
+                        // E.g. ICMP port unreachable after sending to nobody.
+                        self.stats.recv_errors += 1;
+                        errors_in_a_row = errors_in_a_row.saturating_add(1);
+                    }
                 },
-                _ = tokio::time::sleep_until(wake_at) => {}
+                _ = tokio::time::sleep_until(wake_at) => errors_in_a_row = 0,
                 c = ctl.recv() => match c {
                     Some(Ctl::Fault(f)) => {
                         let now = self.start.elapsed();
@@ -627,6 +639,7 @@ impl Link {
     }
 
     fn apply_fault(&mut self, now: Duration, f: Fault) {
+        tracing::info!(system_id = self.vehicle.system_id(), fault = ?f, at = ?now, "sitl fault");
         match f {
             Fault::Kill => {
                 self.vehicle.kill();
