@@ -10,11 +10,15 @@ cd "$(dirname "$0")"
 
 PYMAVLINK_VERSION=2.4.50
 VENV="$PWD/.venv"
-if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c "import pymavlink" 2>/dev/null; then
+# Reuse .venv only if it holds exactly the pinned pymavlink.
+if [ ! -x "$VENV/bin/python" ] || ! "$VENV/bin/python" -c \
+    "import importlib.metadata as m, pymavlink; assert m.version('pymavlink') == '$PYMAVLINK_VERSION'" 2>/dev/null; then
     echo "test.sh: creating the interop environment in $VENV (pymavlink $PYMAVLINK_VERSION)"
     python3 -m venv "$VENV"
     "$VENV/bin/pip" install --quiet --disable-pip-version-check "pymavlink==$PYMAVLINK_VERSION"
 fi
+# tests/sitl_interop.rs runs tests/interop/*.py with this interpreter against
+# `formationd sitl`, and fails (never skips) without it.
 export FORMATIOND_PYTHON="$VENV/bin/python"
 
 # Benchmarks are never run here; only checked to compile.
