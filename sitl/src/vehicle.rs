@@ -299,6 +299,8 @@ pub const PX4_OFFBOARD_WINDOW: Duration = Duration::from_secs(1);
 pub const POSITION_GAIN: f64 = 1.0;
 /// Within this distance (metres) a take-off altitude counts as reached.
 pub const TAKEOFF_REACHED_M: f64 = 0.1;
+/// Highest take-off altitude accepted, metres above the ground.
+pub const MAX_TAKEOFF_ALT_M: f64 = 1000.0;
 /// Return altitude above the ground, metres, for both personalities.
 pub const RETURN_ALT_M: f64 = 15.0;
 /// Final descent speed when landing, m/s.
@@ -1357,7 +1359,7 @@ impl SimVehicle {
                 // param7 is an AMSL altitude; NaN means MIS_TAKEOFF_ALT.
                 let r = self.request_mode(now, Mode::Takeoff);
                 if r == MavResult::MAV_RESULT_ACCEPTED && param7.is_finite() {
-                    let rel = f64::from(param7) - self.origin.alt_m;
+                    let rel = (f64::from(param7) - self.origin.alt_m).min(MAX_TAKEOFF_ALT_M);
                     if rel > 0.0 {
                         self.takeoff_target_down = self.body.pos[2].min(-rel);
                     }
@@ -1375,7 +1377,7 @@ impl SimVehicle {
                     return MavResult::MAV_RESULT_FAILED;
                 }
                 self.guided = Guided::Takeoff {
-                    target_down: self.body.pos[2] - alt,
+                    target_down: self.body.pos[2] - alt.min(MAX_TAKEOFF_ALT_M),
                 };
                 self.hold_point = self.body.pos;
                 MavResult::MAV_RESULT_ACCEPTED

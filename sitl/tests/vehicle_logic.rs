@@ -1133,3 +1133,32 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn takeoff_altitudes_that_are_not_numbers_are_refused() {
+    for bad in [f32::NAN, f32::INFINITY, -5.0, 0.0] {
+        let mut s = Sim::new(Personality::ArduPilot);
+        s.set_mode_ap(4);
+        s.arm();
+        assert_eq!(
+            s.ack(
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, bad]
+            ),
+            MavResult::MAV_RESULT_FAILED,
+            "{bad}"
+        );
+        s.run_for(2.0);
+        assert_eq!(s.v.local_position(), [0.0; 3]);
+    }
+    // Absurd ones are capped.
+    let mut s = Sim::new(Personality::ArduPilot);
+    s.set_mode_ap(4);
+    s.arm();
+    s.ack(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1e30],
+    );
+    s.run_for(600.0);
+    assert!(-s.v.local_position()[2] <= 1000.0 + 0.2);
+}
