@@ -40,6 +40,9 @@ use crate::kinematics::Kinematics;
 use crate::rng::SplitMix64;
 use crate::vehicle::{Mode, Noise, Personality, SimVehicle, Telemetry, VehicleConfig};
 
+/// `MAV_RESULT_UNSUPPORTED`.
+const UNSUPPORTED: u8 = 3;
+
 /// Most vehicles one MAVLink network can hold besides a GCS.
 pub const MAX_VEHICLES: usize = 254;
 /// PX4 SITL's first vehicle listens here.
@@ -563,7 +566,14 @@ impl Link {
         mut shutdown: watch::Receiver<bool>,
     ) -> VehicleStats {
         let mut buf = vec![0u8; 4096];
+        // Receive errors with nothing else in between; a socket that only
+        // errors is backed off from, so that it cannot spin the loop (one
+        // ICMP error per datagram sent to nobody resets at the next timer).
+        let mut errors_in_a_row = 0u32;
         loop {
+            if errors_in_a_row >= 10 {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
             let now = self.start.elapsed();
             self.service(now).await;
             let wake = self.next_wake();
@@ -574,12 +584,17 @@ impl Link {
             tokio::select! {
                 r = self.sock.recv_from(&mut buf) => match r {
                     Ok((n, from)) => {
+                        errors_in_a_row = 0;
                         let now = self.start.elapsed();
                         self.on_datagram(now, buf.get(..n).unwrap_or(&[]), from);
                     }
-                    Err(_) => self.stats.recv_errors += 1,
+                    Err(_) => {
+                        // E.g. ICMP port unreachable after sending to nobody.
+                        self.stats.recv_errors += 1;
+                        errors_in_a_row = errors_in_a_row.saturating_add(1);
+                    }
                 },
-                _ = tokio::time::sleep_until(wake_at) => {}
+                _ = tokio::time::sleep_until(wake_at) => errors_in_a_row = 0,
                 c = ctl.recv() => match c {
                     Some(Ctl::Fault(f)) => {
                         let now = self.start.elapsed();
@@ -624,6 +639,7 @@ impl Link {
     }
 
     fn apply_fault(&mut self, now: Duration, f: Fault) {
+        tracing::info!(system_id = self.vehicle.system_id(), fault = ?f, at = ?now, "sitl fault");
         match f {
             Fault::Kill => {
                 self.vehicle.kill();
@@ -653,13 +669,31 @@ impl Link {
         }
         let latency = self.faults.latency();
         let mut got = Vec::new();
-        let st = codec::decode_datagram(bytes, |h, m| got.push((h, m)));
+        let mut unknown = Vec::new();
+        let st = codec::decode_datagram_with(bytes, |h, m| got.push((h, m)), |u| unknown.push(u));
         self.stats.decode.add(&st);
         if st.rejected() > 0 {
             self.vehicle.note_bad_frames(st.rejected());
         }
         if !got.is_empty() && self.personality == Personality::ArduPilot {
             self.remote = Some(from);
+        }
+        if !unknown.is_empty() && self.personality == Personality::ArduPilot {
+            self.remote = Some(from);
+        }
+        for u in unknown {
+            // Commands outside the dialect: answered UNSUPPORTED, raw.
+            if let (Some(h), Some(to)) = (self.vehicle.handle_unknown_command(now, &u), self.remote)
+            {
+                if self.rng.chance_pct(self.faults.loss_out()) {
+                    self.stats.lost_out += 1;
+                    continue;
+                }
+                let mut b = Vec::with_capacity(16);
+                codec::encode_raw_command_ack(&mut b, h, u.command, UNSUPPORTED);
+                let at = (now + latency).max(self.outbox.back().map(|e| e.0).unwrap_or_default());
+                self.outbox.push_back((at, b, to));
+            }
         }
         for (h, m) in got {
             if latency.is_zero() && self.inbox.is_empty() {
