@@ -145,7 +145,7 @@ pub fn log_tick(
     let (spacing, _) = f.spacing_for(team.max(1));
     for v in daemon.vehicles() {
         if let Some(p) = v.fleet_position(now) {
-            let vel = v.velocity().unwrap_or_default();
+            let vel = v.last_setpoint().unwrap_or_default();
             let row = crate::log::LogRow {
                 step,
                 t: now.as_secs_f64(),

@@ -355,6 +355,7 @@ pub struct Vehicle {
     outbox: VecDeque<MavMessage>,
     counters: VehicleCounters,
     shutting_down: bool,
+    last_setpoint: Option<Vec3>,
 }
 
 fn header_ok(x: f32) -> bool {
@@ -387,6 +388,7 @@ impl Vehicle {
             outbox: VecDeque::new(),
             counters: VehicleCounters::default(),
             shutting_down: false,
+            last_setpoint: None,
         }
     }
 
@@ -459,6 +461,11 @@ impl Vehicle {
         }
         let (t, p) = self.last_fleet_position()?;
         (now.saturating_sub(t) <= self.cfg.position_timeout).then_some(p)
+    }
+
+    /// The velocity of the last setpoint queued, m/s NED.
+    pub fn last_setpoint(&self) -> Option<Vec3> {
+        self.last_setpoint
     }
 
     /// The last local velocity, m/s NED.
@@ -1072,6 +1079,7 @@ impl Vehicle {
                 zero
             };
             self.counters.setpoints += 1;
+            self.last_setpoint = Some(v);
             let sp =
                 MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
                     time_boot_ms: now.as_millis() as u32,
