@@ -80,6 +80,8 @@ pub struct Daemon {
     formed_at: Option<Duration>,
     formed_now: bool,
     scratch: Vec<(u32, crate::field::AvoidTerm)>,
+    /// Per own vehicle at the last tick: in the band, neighbours in reach.
+    last_view: Vec<(bool, usize)>,
 }
 
 impl Daemon {
@@ -123,6 +125,7 @@ impl Daemon {
             formed_at: None,
             formed_now: false,
             scratch: Vec::new(),
+            last_view: Vec::new(),
         })
     }
 
@@ -379,6 +382,24 @@ impl Daemon {
             }
         }
 
+        // What each own vehicle sees, for the status line.
+        let reach = spacing.max(f.dr_avoid);
+        self.last_view = (0..self.vehicles.len())
+            .map(|i| match own_fresh.iter().find(|(k, _, _)| *k == i) {
+                Some((_, id, p)) => (
+                    f.shape.in_band(f.shape.weighted_distance(&(p - c))),
+                    team.iter()
+                        .filter(|(j, q)| *j != *id as u32 && (p - q).norm() < reach)
+                        .count()
+                        + obstacles
+                            .iter()
+                            .filter(|o| (p - o.pos).norm() < o.radius)
+                            .count(),
+                ),
+                None => (false, 0),
+            })
+            .collect();
+
         // The field for each own vehicle, then its state machine.
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let field = own_fresh
@@ -423,6 +444,12 @@ impl Daemon {
                 self.peer_out.pop_front();
             }
         }
+    }
+
+    /// Own vehicle `i` at the last tick: (in the band, agents and obstacles
+    /// within reach).
+    pub fn view(&self, i: usize) -> (bool, usize) {
+        self.last_view.get(i).copied().unwrap_or((false, 0))
     }
 
     /// The dispersion mode in force (for reports).

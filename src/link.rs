@@ -499,6 +499,7 @@ pub async fn run(
     let mut lateness: Vec<f64> = Vec::new();
     let mut latencies: Vec<f64> = Vec::new();
     let mut last_pos_at: Vec<Option<Instant>> = vec![None; links.len()];
+    let mut last_setpoints: Vec<u64> = vec![0; links.len()];
     let mut report = RunReport {
         vehicles: links.len(),
         ..RunReport::default()
@@ -608,20 +609,28 @@ pub async fn run(
                     }
                 }
                 if tick_start.duration_since(last_status) >= status_every {
+                    let span = tick_start.duration_since(last_status).as_secs_f64().max(1e-3);
                     last_status = tick_start;
-                    for s in daemon.status(now) {
+                    for (i, s) in daemon.status(now).into_iter().enumerate() {
+                        let (in_band, neighbours) = daemon.view(i);
+                        let rate = (s.counters.setpoints - last_setpoints[i]) as f64 / span;
+                        last_setpoints[i] = s.counters.setpoints;
                         info!(
-                            "status {}: link {:?}, mode {}, {}, phase {:?}, battery {}, setpoints {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
+                            "status {}: link {:?}, mode {}, {}, phase {:?}{}, {}, {} neighbours, setpoints {:.1} Hz, battery {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
                             s.name, s.link, s.mode,
                             if s.armed { "armed" } else { "disarmed" },
                             s.phase,
+                            if matches!(s.phase, crate::vehicle::Phase::Released) { " (released)" } else { "" },
+                            if in_band { "in band" } else { "not in band" },
+                            neighbours,
+                            rate,
                             s.battery.map(|b| format!("{b}%")).unwrap_or_else(|| "-".into()),
-                            s.counters.setpoints, s.counters.stale_ticks, s.counters.ignored,
+                            s.counters.stale_ticks, s.counters.ignored,
                             s.counters.rejected_positions, s.counters.refusals,
                         );
                     }
                     let w = daemon.wire_stats();
-                    info!("peers: {} known, {} accepted, {} rejected; bad frames from autopilots {}", daemon.peers().len(), w.accepted, w.rejected(), report.bad_frames);
+                    info!("peers: {} known, {} accepted, {} rejected; bad frames from autopilots {}; late ticks {}", daemon.peers().len(), w.accepted, w.rejected(), report.bad_frames, report.late_ticks);
                 }
                 if report.formed_at.is_none() {
                     if let Some(t) = daemon.formed_at() {

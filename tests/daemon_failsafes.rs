@@ -253,3 +253,71 @@ fn waypoint_centre_without_feedforward_lags() {
     println!("waypoint centre at 1 m/s: largest excursion {lag_off:.3} m without feedforward");
     assert!(lag_off > 0.5, "{lag_off}");
 }
+
+#[test]
+fn dry_run_computes_but_sends_no_setpoint_and_changes_no_mode() {
+    let mut h = Harness::new(2, Personality::Px4, Engage::Auto);
+    for i in 0..2 {
+        let cfg = formationd::vehicle::VehicleConfig {
+            dry_run: true,
+            ..vehicle_config(i as u8 + 1, Engage::Auto)
+        };
+        *h.daemon.vehicle_mut(i).unwrap() = Vehicle::new(cfg);
+    }
+    h.keep_log = true;
+    h.daemon.start_auto(Duration::ZERO);
+    h.run_for(secs(20));
+    // It reads: positions arrive (interval requests and heartbeats are sent).
+    assert!(h
+        .daemon
+        .vehicles()
+        .iter()
+        .all(|v| v.link() == LinkPhase::Up));
+    assert!(h
+        .daemon
+        .vehicles()
+        .iter()
+        .all(|v| v.counters().setpoints > 0));
+    // It computed setpoints, but none went out, nor any mode or arm command.
+    for (_, _, m) in &h.from_daemon {
+        match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(_) => {
+                panic!("a setpoint was sent in a dry run")
+            }
+            MavMessage::COMMAND_LONG(c) => assert!(
+                !matches!(
+                    c.command,
+                    mavlink::dialects::common::MavCmd::MAV_CMD_DO_SET_MODE
+                        | mavlink::dialects::common::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                        | mavlink::dialects::common::MavCmd::MAV_CMD_NAV_TAKEOFF
+                ),
+                "{c:?}"
+            ),
+            _ => {}
+        }
+    }
+    assert!(h.sims.iter().all(|s| !s.armed() && s.landed()));
+}
+
+#[test]
+fn shutdown_holds_engaged_vehicles_but_not_released_ones() {
+    let mut h = Harness::new(2, Personality::ArduPilot, Engage::Auto);
+    h.daemon.start_auto(Duration::ZERO);
+    assert!(h.run_until(secs(60), |h| h.all_engaged()));
+    // Vehicle 2 is taken over by its pilot (LOITER).
+    harness::pilot_command(
+        &mut h,
+        1,
+        mavlink::dialects::common::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[1].released()));
+    let now = h.now;
+    assert_eq!(h.daemon.begin_shutdown(now), 1);
+    assert!(h.run_until(secs(3), |h| h.daemon.shutdown_settled()));
+    h.run_for(secs(2));
+    assert_eq!(h.daemon.vehicles()[0].mode(), Some(FlightMode::Hold));
+    assert_eq!(h.sims[0].mode().name(Personality::ArduPilot), "BRAKE");
+    // The released vehicle keeps the pilot's mode.
+    assert_eq!(h.sims[1].mode().name(Personality::ArduPilot), "LOITER");
+}
