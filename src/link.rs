@@ -26,6 +26,10 @@ use crate::peers::PeerParams;
 use crate::peerwire::{self, PeerPolicy, Signer};
 use crate::vehicle::{Engage, Operator, Vehicle, VehicleConfig};
 
+/// A tick that starts more than this fraction of the period after it was
+/// due counts as late (5 ms at 20 Hz).
+pub const LATE_TICK_FRACTION: f64 = 0.1;
+
 /// What can stop the daemon before it flies.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -84,10 +88,12 @@ pub struct RunReport {
     pub setpoint_rate: f64,
     /// Control ticks run.
     pub ticks: u64,
-    /// Ticks that started more than one period late.
+    /// Ticks that started late (more than [`LATE_TICK_FRACTION`] of the period).
     pub late_ticks: u64,
     /// Tick lateness, milliseconds, p50 and p99.
     pub lateness_ms: (f64, f64),
+    /// Time spent in one tick (field, state machines, sends), ms, p50 and p99.
+    pub tick_ms: (f64, f64),
     /// LOCAL_POSITION_NED arrival to the setpoint that used it leaving, ms, p50 and p99.
     pub pos_to_setpoint_ms: (f64, f64),
     /// Datagrams with no valid MAVLink frame, or undecodable frames.
@@ -493,13 +499,13 @@ pub async fn run(
     let period = Duration::from_secs_f64(1.0 / flight.daemon.rate_hz);
     let mut timer = tokio::time::interval(period);
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut next_deadline = start;
     let status_every = Duration::from_secs_f64(flight.daemon.status_interval);
     let mut last_status = start;
     let mut lateness: Vec<f64> = Vec::new();
     let mut latencies: Vec<f64> = Vec::new();
     let mut last_pos_at: Vec<Option<Instant>> = vec![None; links.len()];
     let mut last_setpoints: Vec<u64> = vec![0; links.len()];
+    let mut tick_durations: Vec<f64> = Vec::new();
     let mut report = RunReport {
         vehicles: links.len(),
         ..RunReport::default()
@@ -560,14 +566,15 @@ pub async fn run(
             }
             _ = timer.tick() => {
                 let tick_start = Instant::now();
-                let late = tick_start.saturating_duration_since(next_deadline);
-                if next_deadline > start || report.ticks > 0 {
-                    lateness.push(late.as_secs_f64() * 1e3);
-                    if late > period {
-                        report.late_ticks += 1;
-                    }
+                // Lateness against the fixed schedule start + k * period
+                // (the timer skips missed ticks, so k is the latest due one).
+                let since = tick_start.saturating_duration_since(start).as_secs_f64();
+                let p = period.as_secs_f64();
+                let late = since - (since / p).floor() * p;
+                lateness.push(late * 1e3);
+                if late > LATE_TICK_FRACTION * p {
+                    report.late_ticks += 1;
                 }
-                next_deadline = tick_start.max(next_deadline) + period;
                 let now = start.elapsed();
                 if !auto_started && flight.daemon.engage_auto && !opts.dry_run {
                     daemon.start_auto(now);
@@ -594,6 +601,7 @@ pub async fn run(
                 report.ticks += 1;
                 flush(&mut daemon, &mut links, &mut buf);
                 let sent = Instant::now();
+                tick_durations.push(sent.saturating_duration_since(tick_start).as_secs_f64() * 1e3);
                 for (i, at) in last_pos_at.iter_mut().enumerate() {
                     if let Some(a) = at.take() {
                         if daemon.vehicles()[i].engaged() {
