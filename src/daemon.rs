@@ -295,7 +295,9 @@ impl Daemon {
                 let _ = self.own_table.handle_report(now, v.sysid(), now_ms, p);
             }
         }
-        while self.own_table.poll_event().is_some() {}
+        while let Some(e) = self.own_table.poll_event() {
+            info!("own vehicle: {e:?}");
+        }
         let own_snap = self.own_table.snapshot(now);
         let peer_snap = self.peers.snapshot(now);
         while let Some(e) = self.peers.poll_event() {
@@ -363,7 +365,15 @@ impl Daemon {
                 }
             }
         }
-        let engaged_all = !self.vehicles.is_empty() && self.vehicles.iter().all(|v| v.engaged());
+        // Every own vehicle that is up and not released must be engaged: one
+        // whose link is lost is an obstacle, a released one flies on as a
+        // team member under its pilot.
+        let mut up = self
+            .vehicles
+            .iter()
+            .filter(|v| v.link() == crate::vehicle::LinkPhase::Up && !v.released())
+            .peekable();
+        let engaged_all = up.peek().is_some() && up.all(|v| v.engaged());
         if engaged_all {
             self.stats.close_pairs += close;
             if let Some(m) = min_pair {

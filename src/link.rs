@@ -684,6 +684,10 @@ pub async fn run(
         percentile(&mut lateness, 0.5),
         percentile(&mut lateness, 0.99),
     );
+    report.tick_ms = (
+        percentile(&mut tick_durations, 0.5),
+        percentile(&mut tick_durations, 0.99),
+    );
     report.pos_to_setpoint_ms = (
         percentile(&mut latencies, 0.5),
         percentile(&mut latencies, 0.99),

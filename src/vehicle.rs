@@ -429,7 +429,9 @@ impl Vehicle {
 
     /// Engaged: in OFFBOARD/GUIDED and flying the field (SPEC 3.2).
     pub fn engaged(&self) -> bool {
-        self.phase == Phase::Field && self.mode == Some(FlightMode::Offboard)
+        self.phase == Phase::Field
+            && self.mode == Some(FlightMode::Offboard)
+            && self.link == LinkPhase::Up
     }
 
     /// Released by a pilot or an autopilot failsafe.
