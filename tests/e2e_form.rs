@@ -35,7 +35,11 @@ fn take_off_form_and_hold(n: usize, personality: &str) {
     let ports = Ports::find(n, 0);
     let links = fleet_links(n, ports);
     let sock = dir.path().join("ctl.sock");
-    let config = write_config(dir.path(), "fleet.toml", &daemon_config(&sock, &links, None));
+    let config = write_config(
+        dir.path(),
+        "fleet.toml",
+        &daemon_config(&sock, &links, None),
+    );
 
     let sitl = start_sitl(dir.path(), n, personality, ports, &[]);
     let daemon = Proc::formationd(
@@ -61,7 +65,11 @@ fn take_off_form_and_hold(n: usize, personality: &str) {
 
     // What formed means, checked independently of the daemon's verdict.
     assert_eq!(formed.vehicles.len(), n, "{formed:?}");
-    let offboard = if personality == "px4" { "OFFBOARD" } else { "GUIDED" };
+    let offboard = if personality == "px4" {
+        "OFFBOARD"
+    } else {
+        "GUIDED"
+    };
     for v in &formed.vehicles {
         assert_eq!(v.link, "Up", "{v:?}");
         assert_eq!(v.mode, offboard, "{v:?}");
@@ -90,7 +98,11 @@ fn take_off_form_and_hold(n: usize, personality: &str) {
     let status = daemon.wait_exit(Duration::from_secs(6));
     assert!(status.success(), "daemon exit {status}\n{}", daemon.logs());
     let log = daemon.stderr();
-    assert!(log.contains("shutting down: holding engaged vehicles"), "{}", daemon.logs());
+    assert!(
+        log.contains("shutting down: holding engaged vehicles"),
+        "{}",
+        daemon.logs()
+    );
     assert_eq!(
         log.matches("shutdown: commanding hold").count(),
         n,

@@ -108,7 +108,9 @@ impl Watch for KillWatch<'_> {
             let since = *self.reformed_since.get_or_insert(now);
             if seen.reformed_at.is_none() && now - since >= HOLD {
                 let (c, _) = daemon.centre(now, Duration::ZERO);
-                let f = formationd::demo::demo_config(1, 1, 3, origin()).unwrap().formation;
+                let f = formationd::demo::demo_config(1, 1, 3, origin())
+                    .unwrap()
+                    .formation;
                 seen.reformed_at = Some(now);
                 seen.reformed_team = live.len();
                 seen.reformed_in_band = live
@@ -201,18 +203,36 @@ fn killed_vehicle_is_an_obstacle_and_the_rest_form_again() {
     let report = report.unwrap();
     let seen = seen.lock().unwrap();
     let ctl_seen = *ctl_seen.lock().unwrap();
-    eprintln!("{seen:?}\nctl: {ctl_seen:?}\n{report:?}\ntest {:.1} s", t0.elapsed().as_secs_f64());
+    eprintln!(
+        "{seen:?}\nctl: {ctl_seen:?}\n{report:?}\ntest {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
 
-    let killed_at = seen.killed_at.expect("the fleet never formed, so nothing was killed");
-    let lost_at = seen.lost_at.expect("the dead vehicle's link was never marked lost");
+    let killed_at = seen
+        .killed_at
+        .expect("the fleet never formed, so nothing was killed");
+    let lost_at = seen
+        .lost_at
+        .expect("the dead vehicle's link was never marked lost");
     // link_timeout is 1.5 s: lost within it plus a few ticks.
-    assert!(lost_at - killed_at < Duration::from_millis(2500), "{seen:?}");
+    assert!(
+        lost_at - killed_at < Duration::from_millis(2500),
+        "{seen:?}"
+    );
     assert_eq!(seen.dead_link, Some(LinkPhase::Lost), "{seen:?}");
-    assert!(ctl_seen.0, "ctl status never showed v{KILLED} with link Lost");
-    let reformed = seen.reformed_at.expect("the live vehicles did not form again");
+    assert!(
+        ctl_seen.0,
+        "ctl status never showed v{KILLED} with link Lost"
+    );
+    let reformed = seen
+        .reformed_at
+        .expect("the live vehicles did not form again");
     assert_eq!(seen.reformed_team, N - 1);
     assert!(seen.reformed_in_band, "{seen:?}");
-    assert!(ctl_seen.1, "ctl status never said formed: true with v{KILLED} lost");
+    assert!(
+        ctl_seen.1,
+        "ctl status never said formed: true with v{KILLED} lost"
+    );
     let to_dead = seen.min_to_dead.unwrap();
     assert!(
         to_dead >= dr_avoid,

@@ -80,7 +80,11 @@ fn four_per_vehicle_daemons_share_positions_and_form_as_one_team() {
         assert_eq!(s.vehicles.len(), 1, "{s:?}");
         let v = &s.vehicles[0];
         assert_eq!(v.sysid as usize, k + 1);
-        assert_eq!((v.mode.as_str(), v.phase.as_str()), ("OFFBOARD", "Field"), "{v:?}");
+        assert_eq!(
+            (v.mode.as_str(), v.phase.as_str()),
+            ("OFFBOARD", "Field"),
+            "{v:?}"
+        );
         pos.push(v.position.unwrap());
     }
     // Spread as one team: every pair well apart (auto r_spacing for 4 is
@@ -88,7 +92,10 @@ fn four_per_vehicle_daemons_share_positions_and_form_as_one_team() {
     let mut min_pair = f64::INFINITY;
     for a in 0..N {
         for b in a + 1..N {
-            let d = (0..3).map(|i| (pos[a][i] - pos[b][i]).powi(2)).sum::<f64>().sqrt();
+            let d = (0..3)
+                .map(|i| (pos[a][i] - pos[b][i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
             min_pair = min_pair.min(d);
         }
     }
@@ -110,8 +117,17 @@ fn four_per_vehicle_daemons_share_positions_and_form_as_one_team() {
             "a daemon did not hear its three peers\n{}",
             d.logs()
         );
-        assert_eq!(log.matches("shutdown: commanding hold").count(), 1, "{}", d.logs());
-        assert!(!log.contains("not every hold was acknowledged"), "{}", d.logs());
+        assert_eq!(
+            log.matches("shutdown: commanding hold").count(),
+            1,
+            "{}",
+            d.logs()
+        );
+        assert!(
+            !log.contains("not every hold was acknowledged"),
+            "{}",
+            d.logs()
+        );
     }
     sitl.assert_running();
     eprintln!(

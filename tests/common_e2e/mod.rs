@@ -41,10 +41,7 @@ impl TempDir {
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap()
             .subsec_nanos();
-        let p = std::env::temp_dir().join(format!(
-            "fd-e2e-{name}-{}-{nanos}",
-            std::process::id()
-        ));
+        let p = std::env::temp_dir().join(format!("fd-e2e-{name}-{}-{nanos}", std::process::id()));
         std::fs::create_dir_all(&p).unwrap();
         TempDir(p)
     }
@@ -98,7 +95,12 @@ impl Proc {
 
     /// Exit status if it has exited.
     pub fn try_wait(&self) -> Option<ExitStatus> {
-        self.child.borrow_mut().as_mut().unwrap().try_wait().unwrap()
+        self.child
+            .borrow_mut()
+            .as_mut()
+            .unwrap()
+            .try_wait()
+            .unwrap()
     }
 
     /// Panic (with its logs) if it has exited.
@@ -437,7 +439,9 @@ pub fn heartbeats(links: &[VehicleLink], limit: Duration) -> Vec<Option<Heartbea
                                 sysid: h.system_id as u8,
                                 autopilot: hb.autopilot as u8,
                                 custom_mode: hb.custom_mode,
-                                armed: hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
+                                armed: hb
+                                    .base_mode
+                                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
                             });
                         }
                     }
