@@ -146,10 +146,18 @@ fn take_off_form_and_hold(n: usize, personality: &str) {
         }
     }
     sitl.assert_running();
+    // Reported, not asserted (see the e2e report): pairs closer than
+    // dr_avoid while forming, as the daemon's separation monitor logs them.
+    let close: Vec<&str> = log.lines().filter(|l| l.contains("separation:")).collect();
     eprintln!(
-        "{n} {personality}: formed after {:.1} s, test {:.1} s",
+        "{n} {personality}: formed after {:.1} s, test {:.1} s; {} separation warnings{}",
         formed_at.as_secs_f64(),
-        t0.elapsed().as_secs_f64()
+        t0.elapsed().as_secs_f64(),
+        close.len(),
+        close
+            .first()
+            .map(|l| format!(", first: {l}"))
+            .unwrap_or_default()
     );
 }
 
