@@ -13,6 +13,7 @@
 //! - [`frame`]: WGS-84 points, PX4/ArduPilot local projections, each vehicle's frame into the fleet frame (SPEC 3.1); pure maths.
 //! - [`peerwire`]: the peer-exchange wire format, MAVLink 2 `LOCAL_POSITION_NED` frames, optionally signed (SPEC 3.3); sans-IO.
 //! - [`peers`]: the peer table: who is where, since when, active, obstacle or forgotten (SPEC 3.3); sans-IO.
+//! - [`safety`]: the layer after the field (SPEC 7): geofence, speed/slew limits, breach, separation monitor, health gate, autopilot failsafe warnings; pure.
 
 pub mod centre;
 pub mod check;
@@ -23,5 +24,6 @@ pub mod frame;
 pub mod link;
 pub mod peers;
 pub mod peerwire;
+pub mod safety;
 pub mod simulate;
 pub mod vehicle;
