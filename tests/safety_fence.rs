@@ -213,9 +213,9 @@ fn floor_and_ceiling_work_the_same_way_vertically() {
     assert!(close(out.v.z, 2.0));
     let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 2.25), Vec3::zeros(), Vec3::new(0.0, 0.0, 2.0));
     assert!(close(out.v.z, (2.0 * A * 0.25).sqrt()), "{:?}", out.v);
-    // 0.5 m below the ceiling climbing at 3 m/s (-down): cut to 2.
+    // 0.5 m below the ceiling climbing at 3 m/s (-down): cut to sqrt(2).
     let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 49.5), Vec3::zeros(), Vec3::new(0.0, 0.0, -3.0));
-    assert!(close(out.v.z, -2.0), "{:?}", out.v);
+    assert!(close(out.v.z, -(2.0f64).sqrt()), "{:?}", out.v);
     // 3 m above the ceiling: descends at the return speed.
     let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 53.0), Vec3::zeros(), Vec3::new(0.0, 0.0, -1.0));
     assert!(close(out.v.z, 0.8) && out.applied.returning);
@@ -366,6 +366,15 @@ fn the_fence_wins_over_the_slew_limit() {
     assert!(close(out.v.x, 2.1));
 }
 
+#[test]
+fn a_head_on_approach_to_a_cylinder_wall_stops_at_it() {
+    for dt in [0.02, 0.05, 0.1] {
+        let worst = fly(&cylinder(), at(50.0, 50.0, 20.0), Vec3::new(0.0, 10.0, 0.0), dt);
+        assert!(worst > -A * dt * dt, "dt {dt}: left by {}", -worst);
+        assert!(worst < 0.05, "dt {dt}: stopped {worst} m short");
+    }
+}
+
 fn fence_by(k: u8) -> Fence {
     match k % 3 {
         0 => square(),
@@ -395,8 +404,8 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
 
     #[test]
-    fn a_vehicle_following_the_filter_never_leaves_the_fence(
-        k in 0u8..3,
+    fn a_vehicle_following_the_filter_never_leaves_a_polygon_fence(
+        k in 0u8..2,
         n in 10.0f64..40.0, e in 10.0f64..40.0, alt in 5.0f64..45.0,
         dir in prop::array::uniform3(-1.0f64..1.0),
         dt in prop::sample::select(vec![0.02, 0.05, 0.1]),
@@ -408,8 +417,25 @@ proptest! {
         let start = at(n, e, alt);
         prop_assume!(fence.signed_distance(&start) > 0.0);
         let worst = fly(&fence, start, push, dt);
-        // The discrete approach overshoots by at most about 2 a dt^2.
+        // The discrete approach overshoots by at most a dt^2 / 2 (without
+        // the braking envelope it would be about v dt, 15 to 50 times more).
         prop_assert!(worst > -4.0 * A * dt * dt, "left by {}", -worst);
+    }
+
+    #[test]
+    fn a_vehicle_sliding_along_a_cylinder_stays_within_the_soft_margin(
+        n in 30.0f64..70.0, e in 30.0f64..70.0, alt in 5.0f64..45.0,
+        dir in prop::array::uniform3(-1.0f64..1.0),
+        dt in prop::sample::select(vec![0.02, 0.05, 0.1]),
+    ) {
+        // Sliding along a curved wall drifts outwards at second order in
+        // the tick; within the soft margin nothing is added (SPEC 7), and
+        // beyond it the way back starts.
+        let fence = cylinder();
+        let push = Vec3::new(dir[0], dir[1], dir[2]);
+        prop_assume!(push.norm() > 0.1);
+        let worst = fly(&fence, at(n, e, alt), push.normalize() * 10.0, dt);
+        prop_assert!(worst > -(fence.margins().soft + 4.0 * A * dt * dt), "left by {}", -worst);
     }
 
     #[test]

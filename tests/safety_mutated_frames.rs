@@ -86,6 +86,7 @@ fn message(rng: &mut Rng) -> MavMessage {
                 MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
                 MavAutopilot::MAV_AUTOPILOT_GENERIC,
             ]);
+            let any = rng.next() as u32;
             let custom_mode = rng.pick(&[
                 6 << 16,
                 (4 << 16) | (3 << 24),
@@ -96,7 +97,7 @@ fn message(rng: &mut Rng) -> MavMessage {
                 9,
                 17,
                 u32::MAX,
-                rng.next() as u32,
+                any,
             ]);
             let base_mode = if rng.chance(50) {
                 MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -135,13 +136,17 @@ fn message(rng: &mut Rng) -> MavMessage {
                 if rng.chance(60) {
                     473_977_420 + (rng.below(20_000) as i32 - 10_000)
                 } else {
-                    rng.pick(&[0, i32::MAX, i32::MIN, 1_800_000_000, -900_000_001, rng.next() as i32])
+                    let any = rng.next() as i32;
+                    rng.pick(&[0, i32::MAX, i32::MIN, 1_800_000_000, -900_000_001, any])
                 }
             };
             MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
                 latitude: e7(rng),
                 longitude: e7(rng),
-                altitude: rng.pick(&[488_000, 0, i32::MAX, i32::MIN, rng.next() as i32]),
+                altitude: {
+                    let any = rng.next() as i32;
+                    rng.pick(&[488_000, 0, i32::MAX, i32::MIN, any])
+                },
                 ..Default::default()
             })
         }
@@ -176,7 +181,7 @@ fn payload_range(frame: &[u8]) -> std::ops::Range<usize> {
 
 fn frame(rng: &mut Rng) -> Vec<u8> {
     let header = MavHeader {
-        system_id: if rng.chance(92) { 1 } else { rng.below(256) as u8 },
+        system_id: if rng.chance(92) { 1 } else { rng.below(256) as u32 },
         component_id: if rng.chance(92) { 1 } else { rng.below(256) as u8 },
         sequence: rng.next() as u8,
     };

@@ -328,6 +328,8 @@ pub fn make_safe(
             applied.min_alt = true;
         }
     }
+    // The way back and the vertical return stay within the caps too.
+    let v = cap_speed(limits, v);
     if !finite(&v) {
         return SafeOutput::zero(state);
     }
@@ -372,19 +374,51 @@ fn fence_velocity(
         return Vec3::zeros();
     };
     let n_out = [wall.normal.x, wall.normal.y];
-    if wall.distance > 0.0 {
-        // Inside: every wall within reach of the faster of the command and
-        // the current velocity bounds the closing speed.
+    if -wall.distance > m.soft {
+        // Well outside: back in, at least at the return speed, along the
+        // nearest boundary's inward normal; the tangential part shrinks so
+        // that the whole stays within the horizontal cap.
+        applied.returning = true;
+        let c = dot(h, n_out);
+        let t = [h[0] - c * n_out[0], h[1] - c * n_out[1]];
+        let c_new = c.min(-m.return_speed).max(-limits.v_max_h);
+        let room = (limits.v_max_h * limits.v_max_h - c_new * c_new).max(0.0).sqrt();
+        let t_len = t[0].hypot(t[1]);
+        let k = if t_len > room { room / t_len } else { 1.0 };
+        let out = [c_new * n_out[0] + k * t[0], c_new * n_out[1] + k * t[1]];
+        if out != h {
+            applied.fence = true;
+        }
+        h = out;
+    } else {
+        // Inside, on the boundary, or just outside (within the soft margin).
+        // Every wall within reach of the faster of the command and the
+        // current velocity bounds the closing speed. Just outside, the walls
+        // are seen from the nearest boundary point (so a vehicle that slid a
+        // little out along one wall still brakes for the next), and nothing
+        // further out is allowed.
         let speed = (h[0].hypot(h[1])).max(hv_now[0].hypot(hv_now[1]));
         let reach = speed * speed / (2.0 * a) + 1e-6;
+        let (qn, qe) = if wall.distance < 0.0 {
+            (pos.x + wall.distance * n_out[0], pos.y + wall.distance * n_out[1])
+        } else {
+            (pos.x, pos.y)
+        };
         let mut walls: Vec<Wall> = Vec::new();
-        if f.walls_within(pos.x, pos.y, reach, &mut walls) {
+        let have_walls = f.walls_within(qn, qe, reach, &mut walls);
+        if wall.distance < 0.0 {
+            walls.push(Wall {
+                distance: 0.0,
+                normal: n_out,
+            });
+        }
+        if have_walls || wall.distance < 0.0 {
             let planes: Vec<HalfPlane> = walls
                 .iter()
                 .map(|w| {
                     let u = envelope(a, w.distance);
                     let closing_now = dot(hv_now, w.normal);
-                    let allowed = if closing_now > u + TOL {
+                    let allowed = if closing_now > u + TOL && u > 0.0 {
                         applied.overspeed = true;
                         0.0
                     } else {
@@ -408,20 +442,6 @@ fn fence_velocity(
                 h = [h[0] * u / len, h[1] * u / len];
                 applied.fence = true;
             }
-        }
-    } else {
-        // Outside: nothing further out; beyond the soft margin, back in.
-        let outward = dot(h, n_out);
-        let bound = if -wall.distance > m.soft {
-            applied.returning = true;
-            (-m.return_speed).min(outward)
-        } else {
-            outward.min(0.0)
-        };
-        if outward > bound {
-            let excess = outward - bound;
-            h = [h[0] - excess * n_out[0], h[1] - excess * n_out[1]];
-            applied.fence = true;
         }
     }
 
