@@ -52,7 +52,10 @@ fn a_collision_push_survives_a_band_pull_at_full_speed() {
     // so it takes the whole budget and the band gets nothing.
     assert!((vc.norm() - 2.0).abs() < 1e-12);
     assert!((t.v - vc).norm() < 1e-12, "{:?} vs {:?}", t.v, vc);
-    assert!(t.v.x > 0.0, "the vehicle still moves away from its neighbour");
+    assert!(
+        t.v.x > 0.0,
+        "the vehicle still moves away from its neighbour"
+    );
     // Without priority the band's pull wins and the pair closes.
     let t = agent_command(&params(false), &input(pos, &others));
     assert!(t.v.x < 0.0, "{:?}", t.v);

@@ -100,13 +100,25 @@ fn closing_speed_on_a_wall_is_cut_to_the_braking_envelope() {
     let f = square();
     // 2 m from the north wall: at most sqrt(2 * 2 * 2) = 2.83 m/s north.
     let pos = at(98.0, 50.0, 20.0);
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(4.0, 1.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(4.0, 1.0, 0.0),
+    );
     assert!(close(out.v.x, (2.0 * A * 2.0).sqrt()), "{:?}", out.v);
     // The tangential part is kept.
     assert!(close(out.v.y, 1.0));
     assert!(out.applied.fence);
     // Motion away from the wall is never touched.
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(-4.0, 1.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(-4.0, 1.0, 0.0),
+    );
     assert_eq!(out.v, Vec3::new(-4.0, 1.0, 0.0));
     // On the wall: nothing further out at all.
     let out = make_safe(
@@ -135,7 +147,13 @@ fn a_vehicle_already_too_fast_for_its_braking_distance_gets_no_outward_command()
     assert!(out.applied.overspeed);
     assert!(close(out.v.x, 0.0), "{:?}", out.v);
     // The same command while hovering gets the envelope.
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(4.0, 0.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(4.0, 0.0, 0.0),
+    );
     assert!(close(out.v.x, 2.0));
 }
 
@@ -157,7 +175,11 @@ fn a_convex_corner_bounds_both_walls_and_adds_nothing() {
         Vec3::zeros(),
         Vec3::new(0.0, 4.0, 0.0),
     );
-    assert!(out.v.y <= (2.0 * A * 0.5).sqrt() + 1e-9 && close(out.v.x, 0.0), "{:?}", out.v);
+    assert!(
+        out.v.y <= (2.0 * A * 0.5).sqrt() + 1e-9 && close(out.v.x, 0.0),
+        "{:?}",
+        out.v
+    );
 }
 
 #[test]
@@ -165,7 +187,13 @@ fn a_concave_corner_bounds_the_radial_approach() {
     let f = ell();
     // Inside the L, south-west of its inner (reflex) corner at (50, 50).
     let pos = at(48.0, 48.0, 20.0);
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(3.0, 3.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(3.0, 3.0, 0.0),
+    );
     let d = 8.0f64.sqrt();
     let radial = (out.v.x + out.v.y) / 2.0f64.sqrt();
     assert!(radial <= (2.0 * A * d).sqrt() + 1e-9, "{:?}", out.v);
@@ -176,7 +204,13 @@ fn a_concave_corner_bounds_the_radial_approach() {
 fn outside_within_the_soft_margin_only_stops_outward_motion() {
     let f = square();
     let pos = at(100.5, 50.0, 20.0);
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(2.0, 1.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(2.0, 1.0, 0.0),
+    );
     assert_eq!(out.fence, FenceState::Outside { by: 0.5 });
     assert!(close(out.v.x, 0.0) && close(out.v.y, 1.0));
     // No command: nothing is added.
@@ -194,33 +228,85 @@ fn beyond_the_soft_margin_the_vehicle_is_sent_back_in() {
     assert!(close(out.v.x, -0.8) && close(out.v.y, 0.0), "{:?}", out.v);
     assert!(out.applied.returning && !out.breach());
     // A faster inward command is kept.
-    let out = make_safe(Some(&f), &limits(), pos, Vec3::zeros(), Vec3::new(-3.0, 0.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        pos,
+        Vec3::zeros(),
+        Vec3::new(-3.0, 0.0, 0.0),
+    );
     assert!(close(out.v.x, -3.0));
     // Beyond the hard margin it is a breach, still pointing back in.
-    let out = make_safe(Some(&f), &limits(), at(106.0, 50.0, 20.0), Vec3::zeros(), Vec3::zeros());
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(106.0, 50.0, 20.0),
+        Vec3::zeros(),
+        Vec3::zeros(),
+    );
     assert!(out.breach());
     assert!(out.v.x < 0.0);
     // Past a corner the way back is along the diagonal.
-    let out = make_safe(Some(&f), &limits(), at(103.0, 104.0, 20.0), Vec3::zeros(), Vec3::zeros());
-    assert!((out.v - Vec3::new(-0.48, -0.64, 0.0)).norm() < 1e-9, "{:?}", out.v);
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(103.0, 104.0, 20.0),
+        Vec3::zeros(),
+        Vec3::zeros(),
+    );
+    assert!(
+        (out.v - Vec3::new(-0.48, -0.64, 0.0)).norm() < 1e-9,
+        "{:?}",
+        out.v
+    );
 }
 
 #[test]
 fn floor_and_ceiling_work_the_same_way_vertically() {
     let f = square();
     // 1 m above the floor (alt 3), descending at 2 m/s (+down): cut to 2.
-    let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 3.0), Vec3::zeros(), Vec3::new(0.0, 0.0, 2.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 50.0, 3.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, 2.0),
+    );
     assert!(close(out.v.z, 2.0));
-    let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 2.25), Vec3::zeros(), Vec3::new(0.0, 0.0, 2.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 50.0, 2.25),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, 2.0),
+    );
     assert!(close(out.v.z, (2.0 * A * 0.25).sqrt()), "{:?}", out.v);
     // 0.5 m below the ceiling climbing at 3 m/s (-down): cut to sqrt(2).
-    let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 49.5), Vec3::zeros(), Vec3::new(0.0, 0.0, -3.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 50.0, 49.5),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, -3.0),
+    );
     assert!(close(out.v.z, -(2.0f64).sqrt()), "{:?}", out.v);
     // 3 m above the ceiling: descends at the return speed.
-    let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 53.0), Vec3::zeros(), Vec3::new(0.0, 0.0, -1.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 50.0, 53.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, -1.0),
+    );
     assert!(close(out.v.z, 0.8) && out.applied.returning);
     // 2 m below the floor: climbs.
-    let out = make_safe(Some(&f), &limits(), at(50.0, 50.0, 0.0), Vec3::zeros(), Vec3::zeros());
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 50.0, 0.0),
+        Vec3::zeros(),
+        Vec3::zeros(),
+    );
     assert!(close(out.v.z, -0.8));
     // Descending through the floor too fast to stop: no descent at all.
     let out = make_safe(
@@ -237,7 +323,13 @@ fn floor_and_ceiling_work_the_same_way_vertically() {
 fn cylinder_wall_and_centre() {
     let f = cylinder();
     // 2 m inside the wall on the east side.
-    let out = make_safe(Some(&f), &limits(), at(50.0, 88.0, 20.0), Vec3::zeros(), Vec3::new(0.0, 5.0, 0.0));
+    let out = make_safe(
+        Some(&f),
+        &limits(),
+        at(50.0, 88.0, 20.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 5.0, 0.0),
+    );
     assert!(close(out.v.y, (2.0 * A * 2.0).sqrt()));
     // A 1 m cylinder: at its exact centre every direction is 1 m from the wall.
     let tiny = Fence::new(
@@ -251,27 +343,63 @@ fn cylinder_wall_and_centre() {
         margins(),
     )
     .unwrap();
-    let out = make_safe(Some(&tiny), &limits(), Vec3::zeros(), Vec3::zeros(), Vec3::new(3.0, 4.0, 0.0));
+    let out = make_safe(
+        Some(&tiny),
+        &limits(),
+        Vec3::zeros(),
+        Vec3::zeros(),
+        Vec3::new(3.0, 4.0, 0.0),
+    );
     assert!(close(out.v.norm(), (2.0 * A).sqrt()), "{:?}", out.v);
 }
 
 #[test]
 fn speed_caps_and_minimum_altitude() {
     let mut l = limits();
-    let out = make_safe(None, &l, at(0.0, 0.0, 10.0), Vec3::zeros(), Vec3::new(6.0, 8.0, 5.0));
+    let out = make_safe(
+        None,
+        &l,
+        at(0.0, 0.0, 10.0),
+        Vec3::zeros(),
+        Vec3::new(6.0, 8.0, 5.0),
+    );
     assert!(close(out.v.x, 3.0) && close(out.v.y, 4.0) && close(out.v.z, 2.0));
     assert!(out.applied.speed_cap);
     assert_eq!(out.fence, FenceState::NoFence);
-    let out = make_safe(None, &l, at(0.0, 0.0, 10.0), Vec3::zeros(), Vec3::new(0.0, 0.0, -9.0));
+    let out = make_safe(
+        None,
+        &l,
+        at(0.0, 0.0, 10.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, -9.0),
+    );
     assert!(close(out.v.z, -3.0));
     l.min_alt = Some(3.0);
     // Below 3 m: no descent, climbing allowed.
-    let out = make_safe(None, &l, at(0.0, 0.0, 2.0), Vec3::zeros(), Vec3::new(1.0, 0.0, 1.0));
+    let out = make_safe(
+        None,
+        &l,
+        at(0.0, 0.0, 2.0),
+        Vec3::zeros(),
+        Vec3::new(1.0, 0.0, 1.0),
+    );
     assert_eq!(out.v, Vec3::new(1.0, 0.0, 0.0));
     assert!(out.applied.min_alt);
-    let out = make_safe(None, &l, at(0.0, 0.0, 2.0), Vec3::zeros(), Vec3::new(0.0, 0.0, -1.0));
+    let out = make_safe(
+        None,
+        &l,
+        at(0.0, 0.0, 2.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, -1.0),
+    );
     assert_eq!(out.v, Vec3::new(0.0, 0.0, -1.0));
-    let out = make_safe(None, &l, at(0.0, 0.0, 4.0), Vec3::zeros(), Vec3::new(0.0, 0.0, 1.0));
+    let out = make_safe(
+        None,
+        &l,
+        at(0.0, 0.0, 4.0),
+        Vec3::zeros(),
+        Vec3::new(0.0, 0.0, 1.0),
+    );
     assert_eq!(out.v, Vec3::new(0.0, 0.0, 1.0));
 }
 
@@ -282,7 +410,11 @@ fn non_finite_inputs_give_zero() {
     let nan = f64::NAN;
     let inf = f64::INFINITY;
     let cases = [
-        (Vec3::new(nan, 50.0, -20.0), Vec3::zeros(), Vec3::new(1.0, 0.0, 0.0)),
+        (
+            Vec3::new(nan, 50.0, -20.0),
+            Vec3::zeros(),
+            Vec3::new(1.0, 0.0, 0.0),
+        ),
         (ok, Vec3::new(0.0, inf, 0.0), Vec3::new(1.0, 0.0, 0.0)),
         (ok, Vec3::zeros(), Vec3::new(1.0, nan, 0.0)),
         (ok, Vec3::zeros(), Vec3::new(-inf, 0.0, 0.0)),
@@ -292,7 +424,15 @@ fn non_finite_inputs_give_zero() {
             let out = make_safe(fence, &limits(), pos, vel, cmd);
             assert_eq!(out.v, Vec3::zeros());
             assert!(out.applied.invalid_input);
-            let out = filter(fence, &limits(), pos, vel, cmd, Some(Vec3::new(1.0, 1.0, 0.0)), 0.05);
+            let out = filter(
+                fence,
+                &limits(),
+                pos,
+                vel,
+                cmd,
+                Some(Vec3::new(1.0, 1.0, 0.0)),
+                0.05,
+            );
             assert_eq!(out.v, Vec3::zeros());
         }
     }
@@ -321,10 +461,19 @@ fn slew_limit_and_its_dt_guards() {
     let out = limit_slew(want, prev, 2.0, f64::INFINITY, 0.5);
     assert!(close((out - prev).norm(), 1.0));
     // Small steps pass.
-    assert_eq!(limit_slew(Vec3::new(1.05, 0.0, 0.0), prev, 2.0, 0.05, 0.5), Vec3::new(1.05, 0.0, 0.0));
+    assert_eq!(
+        limit_slew(Vec3::new(1.05, 0.0, 0.0), prev, 2.0, 0.05, 0.5),
+        Vec3::new(1.05, 0.0, 0.0)
+    );
     // Garbage previous counts as zero; garbage command keeps the previous.
-    assert!(close(limit_slew(want, Vec3::new(f64::NAN, 0.0, 0.0), 2.0, 0.05, 0.5).norm(), 0.1));
-    assert_eq!(limit_slew(Vec3::new(f64::NAN, 0.0, 0.0), prev, 2.0, 0.05, 0.5), prev);
+    assert!(close(
+        limit_slew(want, Vec3::new(f64::NAN, 0.0, 0.0), 2.0, 0.05, 0.5).norm(),
+        0.1
+    ));
+    assert_eq!(
+        limit_slew(Vec3::new(f64::NAN, 0.0, 0.0), prev, 2.0, 0.05, 0.5),
+        prev
+    );
 }
 
 #[test]
@@ -369,7 +518,12 @@ fn the_fence_wins_over_the_slew_limit() {
 #[test]
 fn a_head_on_approach_to_a_cylinder_wall_stops_at_it() {
     for dt in [0.02, 0.05, 0.1] {
-        let worst = fly(&cylinder(), at(50.0, 50.0, 20.0), Vec3::new(0.0, 10.0, 0.0), dt);
+        let worst = fly(
+            &cylinder(),
+            at(50.0, 50.0, 20.0),
+            Vec3::new(0.0, 10.0, 0.0),
+            dt,
+        );
         assert!(worst > -A * dt * dt, "dt {dt}: left by {}", -worst);
         assert!(worst < 0.05, "dt {dt}: stopped {worst} m short");
     }

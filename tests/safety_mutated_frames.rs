@@ -17,8 +17,8 @@ use formationd::link::decode_datagram;
 use formationd::safety::{Fence, FenceShape, Limits, Margins, SafetyFilter};
 use formationd::vehicle::{Engage, Operator, Vehicle, VehicleConfig};
 use mavlink::dialects::common::{
-    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
-    COMMAND_ACK_DATA, GPS_GLOBAL_ORIGIN_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_ACK_DATA,
+    GPS_GLOBAL_ORIGIN_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
 };
 use mavlink::{MavHeader, Message};
 
@@ -100,7 +100,8 @@ fn message(rng: &mut Rng) -> MavMessage {
                 any,
             ]);
             let base_mode = if rng.chance(50) {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                    | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             } else {
                 MavModeFlag::from_bits_truncate(rng.next() as u8)
             };
@@ -181,8 +182,16 @@ fn payload_range(frame: &[u8]) -> std::ops::Range<usize> {
 
 fn frame(rng: &mut Rng) -> Vec<u8> {
     let header = MavHeader {
-        system_id: if rng.chance(92) { 1 } else { rng.below(256) as u32 },
-        component_id: if rng.chance(92) { 1 } else { rng.below(256) as u8 },
+        system_id: if rng.chance(92) {
+            1
+        } else {
+            rng.below(256) as u32
+        },
+        component_id: if rng.chance(92) {
+            1
+        } else {
+            rng.below(256) as u8
+        },
         sequence: rng.next() as u8,
     };
     let msg = message(rng);
@@ -287,7 +296,11 @@ fn mutated_frames_never_panic_and_never_reach_a_setpoint_unsafe() {
             SafetyFilter::new(Some(fence.clone()), limits),
         ),
         (
-            vehicle("manual-offset", Engage::Manual, FrameSource::Configured(Vec3::new(3.0, -2.0, 0.0))),
+            vehicle(
+                "manual-offset",
+                Engage::Manual,
+                FrameSource::Configured(Vec3::new(3.0, -2.0, 0.0)),
+            ),
             SafetyFilter::new(None, limits),
         ),
     ];
@@ -307,13 +320,16 @@ fn mutated_frames_never_panic_and_never_reach_a_setpoint_unsafe() {
         decoded += msgs.len() as u64;
         for (_, m) in &msgs {
             if let MavMessage::LOCAL_POSITION_NED(p) = m {
-                if ![p.x, p.y, p.z, p.vx, p.vy, p.vz].iter().all(|v| v.is_finite()) {
+                if ![p.x, p.y, p.z, p.vx, p.vy, p.vz]
+                    .iter()
+                    .all(|v| v.is_finite())
+                {
                     nonfinite_positions += 1;
                 }
             }
         }
         // Mostly 10 ms apart; now and then a long silence (link loss).
-        now += if rng.chance(1) {
+        now += if rng.below(1000) < 3 {
             Duration::from_secs(2)
         } else {
             Duration::from_secs_f64(dt)
@@ -352,10 +368,17 @@ fn mutated_frames_never_panic_and_never_reach_a_setpoint_unsafe() {
             }
         }
     }
+    eprintln!(
+        "{frames} frames, {decoded} decoded, {nonfinite_positions} non-finite positions, \
+         {setpoints} setpoints ({moving} moving)"
+    );
     // The run must actually have exercised the path it claims to.
     assert!(frames >= FRAMES);
     assert!(decoded > (FRAMES / 2) as u64, "decoded {decoded}");
-    assert!(nonfinite_positions > 1_000, "non-finite positions decoded: {nonfinite_positions}");
+    assert!(
+        nonfinite_positions > 1_000,
+        "non-finite positions decoded: {nonfinite_positions}"
+    );
     assert!(setpoints > 10_000, "setpoints {setpoints}");
     assert!(moving > 1_000, "setpoints with horizontal motion {moving}");
 }

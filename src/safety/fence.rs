@@ -157,7 +157,10 @@ pub struct Boundary {
 enum Horizontal {
     /// Corners wound counter-clockwise in the (north, east) plane.
     Polygon(Vec<[f64; 2]>),
-    Cylinder { c: [f64; 2], radius: f64 },
+    Cylinder {
+        c: [f64; 2],
+        radius: f64,
+    },
 }
 
 /// A validated geofence (see the module docs for frames and signs).
@@ -197,7 +200,10 @@ fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 fn on_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> bool {
-    p[0] >= a[0].min(b[0]) && p[0] <= a[0].max(b[0]) && p[1] >= a[1].min(b[1]) && p[1] <= a[1].max(b[1])
+    p[0] >= a[0].min(b[0])
+        && p[0] <= a[0].max(b[0])
+        && p[1] >= a[1].min(b[1])
+        && p[1] <= a[1].max(b[1])
 }
 
 /// Whether segments ab and cd intersect or touch.
@@ -589,7 +595,13 @@ mod tests {
     #[test]
     fn winding_does_not_matter() {
         let cw = Fence::new(
-            FenceShape::Polygon(vec![(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0), (0.0, 0.0)]),
+            FenceShape::Polygon(vec![
+                (0.0, 0.0),
+                (10.0, 0.0),
+                (10.0, 10.0),
+                (0.0, 10.0),
+                (0.0, 0.0),
+            ]),
             0.0,
             20.0,
             Margins::default(),
@@ -700,15 +712,28 @@ mod tests {
             Fence::new(cyl.clone(), 10.0, 10.0, m),
             Err(FenceError::FloorAboveCeiling { .. })
         ));
-        let bad = Margins { soft: 3.0, hard: 2.0, return_speed: 1.0 };
+        let bad = Margins {
+            soft: 3.0,
+            hard: 2.0,
+            return_speed: 1.0,
+        };
         assert!(matches!(
             Fence::new(cyl.clone(), 0.0, 10.0, bad),
-            Err(FenceError::BadMargin { what: "hard_margin", .. })
+            Err(FenceError::BadMargin {
+                what: "hard_margin",
+                ..
+            })
         ));
-        let bad = Margins { return_speed: 0.0, ..m };
+        let bad = Margins {
+            return_speed: 0.0,
+            ..m
+        };
         assert!(matches!(
             Fence::new(cyl, 0.0, 10.0, bad),
-            Err(FenceError::BadMargin { what: "return_speed", .. })
+            Err(FenceError::BadMargin {
+                what: "return_speed",
+                ..
+            })
         ));
     }
 
@@ -718,7 +743,11 @@ mod tests {
         let origin = GeoPoint::new(47.397742, 8.545594, 488.0).unwrap();
         let shape = FenceShape::polygon_from_geo(
             &origin,
-            &[(47.397742, 8.545594), (47.398742, 8.545594), (47.398742, 8.546594)],
+            &[
+                (47.397742, 8.545594),
+                (47.398742, 8.545594),
+                (47.398742, 8.546594),
+            ],
             |o, p| Projection::Px4.project(o, p),
         )
         .unwrap();

@@ -221,7 +221,11 @@ pub fn cap_speed(limits: &Limits, v: Vec3) -> Vec3 {
 /// `dt` above `dt_max` (a stall) counts as `dt_max`. A non-finite `v_prev`
 /// counts as zero; a non-finite `v_new` or `a_max` gives `v_prev`.
 pub fn limit_slew(v_new: Vec3, v_prev: Vec3, a_max: f64, dt: f64, dt_max: f64) -> Vec3 {
-    let prev = if finite(&v_prev) { v_prev } else { Vec3::zeros() };
+    let prev = if finite(&v_prev) {
+        v_prev
+    } else {
+        Vec3::zeros()
+    };
     if !finite(&v_new) || !(a_max.is_finite() && a_max > 0.0) {
         return prev;
     }
@@ -382,7 +386,9 @@ fn fence_velocity(
         let c = dot(h, n_out);
         let t = [h[0] - c * n_out[0], h[1] - c * n_out[1]];
         let c_new = c.min(-m.return_speed).max(-limits.v_max_h);
-        let room = (limits.v_max_h * limits.v_max_h - c_new * c_new).max(0.0).sqrt();
+        let room = (limits.v_max_h * limits.v_max_h - c_new * c_new)
+            .max(0.0)
+            .sqrt();
         let t_len = t[0].hypot(t[1]);
         let k = if t_len > room { room / t_len } else { 1.0 };
         let out = [c_new * n_out[0] + k * t[0], c_new * n_out[1] + k * t[1]];
@@ -400,7 +406,10 @@ fn fence_velocity(
         let speed = (h[0].hypot(h[1])).max(hv_now[0].hypot(hv_now[1]));
         let reach = speed * speed / (2.0 * a) + 1e-6;
         let (qn, qe) = if wall.distance < 0.0 {
-            (pos.x + wall.distance * n_out[0], pos.y + wall.distance * n_out[1])
+            (
+                pos.x + wall.distance * n_out[0],
+                pos.y + wall.distance * n_out[1],
+            )
         } else {
             (pos.x, pos.y)
         };
@@ -451,7 +460,15 @@ fn fence_velocity(
     let floor_s = alt - f.floor_alt();
     let ceiling_s = f.ceiling_alt() - alt;
     z = vertical(z, vel_now.z, floor_s, a, m.soft, m.return_speed, applied);
-    z = -vertical(-z, -vel_now.z, ceiling_s, a, m.soft, m.return_speed, applied);
+    z = -vertical(
+        -z,
+        -vel_now.z,
+        ceiling_s,
+        a,
+        m.soft,
+        m.return_speed,
+        applied,
+    );
     Vec3::new(h[0], h[1], z)
 }
 

@@ -34,8 +34,8 @@ pub use fence::{
     DEFAULT_SOFT_MARGIN,
 };
 pub use filter::{
-    cap_speed, filter, limit_slew, make_safe, Applied, FenceState, Limits, LimitsError,
-    SafeOutput, SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX, DEFAULT_V_MAX_DOWN, DEFAULT_V_MAX_H,
+    cap_speed, filter, limit_slew, make_safe, Applied, FenceState, Limits, LimitsError, SafeOutput,
+    SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX, DEFAULT_V_MAX_DOWN, DEFAULT_V_MAX_H,
     DEFAULT_V_MAX_UP,
 };
 pub use health::{battery_percent, health_check, HealthInputs, HealthProblem};
