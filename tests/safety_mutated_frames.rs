@@ -130,7 +130,6 @@ fn message(rng: &mut Rng) -> MavMessage {
                 MavResult::MAV_RESULT_IN_PROGRESS,
                 MavResult::MAV_RESULT_FAILED,
             ]),
-            ..Default::default()
         }),
         _ => {
             let e7 = |rng: &mut Rng| {
@@ -148,7 +147,6 @@ fn message(rng: &mut Rng) -> MavMessage {
                     let any = rng.next() as i32;
                     rng.pick(&[488_000, 0, i32::MAX, i32::MIN, any])
                 },
-                ..Default::default()
             })
         }
     }

@@ -226,7 +226,8 @@ pub fn limit_slew(v_new: Vec3, v_prev: Vec3, a_max: f64, dt: f64, dt_max: f64) -
     } else {
         Vec3::zeros()
     };
-    if !finite(&v_new) || !(a_max.is_finite() && a_max > 0.0) {
+    let a_ok = a_max.is_finite() && a_max > 0.0;
+    if !a_ok || !finite(&v_new) {
         return prev;
     }
     let dt = if dt.is_nan() || dt <= 0.0 {
