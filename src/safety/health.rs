@@ -27,6 +27,32 @@ pub struct HealthInputs {
     pub gps_origin_known: bool,
 }
 
+impl HealthInputs {
+    /// The inputs as one vehicle's state machine sees them at `now`, with
+    /// the configured battery minimum (percent) and its
+    /// `position_timeout`. A vehicle whose frame waits for its GPS origin
+    /// has no fleet position yet, so it reports both `NoPosition` and
+    /// `NoGpsOrigin`.
+    pub fn from_vehicle(
+        v: &crate::vehicle::Vehicle,
+        now: Duration,
+        battery_min: Option<u8>,
+    ) -> HealthInputs {
+        let frame = v.frame();
+        HealthInputs {
+            link_up: v.link() == crate::vehicle::LinkPhase::Up,
+            battery_percent: v.battery().and_then(battery_percent),
+            battery_min,
+            position_age: v
+                .last_fleet_position()
+                .map(|(t, _)| now.saturating_sub(t)),
+            position_timeout: v.config().position_timeout,
+            needs_gps_origin: v.config().frame == crate::frame::FrameSource::GpsOrigin,
+            gps_origin_known: frame.is_some_and(|f| f.origin().is_some()),
+        }
+    }
+}
+
 /// `SYS_STATUS.battery_remaining` (percent, -1 = unknown) as a percentage,
 /// or `None` for unknown or out-of-range values.
 pub fn battery_percent(battery_remaining: i8) -> Option<u8> {
