@@ -43,9 +43,7 @@ impl HealthInputs {
             link_up: v.link() == crate::vehicle::LinkPhase::Up,
             battery_percent: v.battery().and_then(battery_percent),
             battery_min,
-            position_age: v
-                .last_fleet_position()
-                .map(|(t, _)| now.saturating_sub(t)),
+            position_age: v.last_fleet_position().map(|(t, _)| now.saturating_sub(t)),
             position_timeout: v.config().position_timeout,
             needs_gps_origin: v.config().frame == crate::frame::FrameSource::GpsOrigin,
             gps_origin_known: frame.is_some_and(|f| f.origin().is_some()),
