@@ -14,6 +14,11 @@
 //! outside by more than the soft margin is sent inwards at least at the
 //! fence's `return_speed`; beyond the hard margin the output also reports a
 //! breach, and the daemon takes the breach action.
+//!
+//! In discrete time a vehicle that brakes along the envelope overshoots a
+//! flat wall by at most `a_max dt^2 / 2` (a millimetre at 20 Hz). Sliding
+//! along a curved wall (a cylinder) it drifts out at second order in the
+//! tick; the soft margin absorbs that and the way back starts beyond it.
 
 use super::fence::{Fence, Wall};
 use crate::field::{cap, Vec3};
@@ -111,7 +116,13 @@ impl Limits {
     }
 
     fn usable(&self) -> bool {
-        self.validate().is_empty()
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        pos(self.v_max_h)
+            && pos(self.v_max_up)
+            && pos(self.v_max_down)
+            && pos(self.a_max)
+            && pos(self.dt_max)
+            && self.min_alt.is_none_or(f64::is_finite)
     }
 }
 
@@ -594,5 +605,46 @@ impl SafetyFilter {
         );
         self.prev = Some(out.v);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn usable_agrees_with_validate() {
+        let good = Limits::default();
+        assert!(good.usable() && good.validate().is_empty());
+        let bads = [
+            Limits {
+                v_max_h: 0.0,
+                ..good
+            },
+            Limits {
+                v_max_up: f64::NAN,
+                ..good
+            },
+            Limits {
+                v_max_down: -1.0,
+                ..good
+            },
+            Limits {
+                a_max: f64::INFINITY,
+                ..good
+            },
+            Limits {
+                dt_max: 0.0,
+                ..good
+            },
+            Limits {
+                min_alt: Some(f64::NAN),
+                ..good
+            },
+        ];
+        for b in bads {
+            assert!(!b.usable(), "{b:?}");
+            assert_eq!(b.validate().len(), 1, "{b:?}");
+        }
     }
 }
