@@ -115,12 +115,18 @@ fn run(n: usize, seconds: u64) {
 
 fn main() {
     // `cargo bench` passes --bench; ignore flags.
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let sizes: Vec<usize> = match args.first() {
         Some(n) => vec![n.parse().expect("vehicles")],
         None => vec![100, 250],
     };
-    let seconds: u64 = args.get(1).map(|s| s.parse().expect("seconds")).unwrap_or(30);
+    let seconds: u64 = args
+        .get(1)
+        .map(|s| s.parse().expect("seconds"))
+        .unwrap_or(30);
     println!("| vehicles | seconds | CPU (cores) | peak RSS (MB) | tick ms p50 / p99 | lateness ms p50 / p99 | late ticks | setpoints Hz/vehicle |");
     println!("|---|---|---|---|---|---|---|---|");
     for n in sizes {

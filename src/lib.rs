@@ -20,6 +20,7 @@
 //! - [`report`]: a self-contained HTML report (parameters, summary, the figures inline).
 //! - [`tlog`]: `.tlog` telemetry files (each MAVLink frame after its 64-bit microsecond timestamp).
 //! - [`progress`]: a progress bar on a terminal, plain periodic lines otherwise.
+//! - [`safety`]: the layer after the field (SPEC 7): geofence, speed/slew limits, breach, separation monitor, health gate, autopilot failsafe warnings; pure.
 
 pub mod centre;
 pub mod check;
@@ -36,6 +37,7 @@ pub mod peerwire;
 pub mod plot;
 pub mod progress;
 pub mod report;
+pub mod safety;
 pub mod simulate;
 pub mod tlog;
 pub mod vehicle;
