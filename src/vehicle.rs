@@ -209,7 +209,7 @@ pub enum LinkPhase {
     /// No autopilot heartbeat yet.
     AwaitHeartbeat,
     /// The autopilot's system id differs from the configuration: nothing is
-    /// ever sent to it.
+    /// sent to it (until the configured system shows up on the link).
     Mismatch(u32),
     /// Heartbeat seen; asking for positions (and origin).
     Handshake,
@@ -637,11 +637,10 @@ impl Vehicle {
     }
 
     fn admit(&mut self, now: Duration, header: &MavHeader, msg: &MavMessage) -> MavLinkVerdict {
-        if let MavLinkPhaseCheck::Mismatch = self.check_mismatch() {
-            return MavLinkVerdict::Ignore;
-        }
         match self.link {
-            LinkPhase::AwaitHeartbeat | LinkPhase::Lost => {
+            // A mismatch is not final: the configured system may still
+            // appear on the link (a stray heartbeat must not lock it out).
+            LinkPhase::AwaitHeartbeat | LinkPhase::Lost | LinkPhase::Mismatch(_) => {
                 // Only an autopilot's heartbeat opens (or reopens) the link.
                 let MavMessage::HEARTBEAT(hb) = msg else {
                     return MavLinkVerdict::Ignore;
@@ -658,6 +657,9 @@ impl Vehicle {
                     return MavLinkVerdict::Ignore;
                 }
                 if header.system_id != self.cfg.sysid as u32 {
+                    if self.link == LinkPhase::Mismatch(header.system_id) {
+                        return MavLinkVerdict::Ignore;
+                    }
                     error!(
                         vehicle = %self.cfg.name,
                         "system id mismatch: the configuration says {} but the autopilot on this link is system {}; refusing to command it (fix the configuration or the autopilot's MAV_SYS_ID / SYSID_THISMAV)",
@@ -670,6 +672,9 @@ impl Vehicle {
                     warn!(vehicle = %self.cfg.name, "autopilot type changed to {}", ap.name());
                 }
                 let was_lost = self.link == LinkPhase::Lost;
+                if let LinkPhase::Mismatch(other) = self.link {
+                    warn!(vehicle = %self.cfg.name, "the configured system {} is on the link after all (system {other} was heard before)", self.cfg.sysid);
+                }
                 self.autopilot = Some(ap);
                 self.autopilot_component = header.component_id;
                 if self.frame.is_none()
@@ -708,15 +713,6 @@ impl Vehicle {
                 }
                 MavLinkVerdict::Admit
             }
-            LinkPhase::Mismatch(_) => MavLinkVerdict::Ignore,
-        }
-    }
-
-    fn check_mismatch(&self) -> MavLinkPhaseCheck {
-        if matches!(self.link, LinkPhase::Mismatch(_)) {
-            MavLinkPhaseCheck::Mismatch
-        } else {
-            MavLinkPhaseCheck::Fine
         }
     }
 
@@ -1212,11 +1208,6 @@ impl Vehicle {
 enum MavLinkVerdict {
     Admit,
     Ignore,
-}
-
-enum MavLinkPhaseCheck {
-    Mismatch,
-    Fine,
 }
 
 fn backoff(attempts: u32) -> Duration {

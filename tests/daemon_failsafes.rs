@@ -321,3 +321,21 @@ fn shutdown_holds_engaged_vehicles_but_not_released_ones() {
     // The released vehicle keeps the pilot's mode.
     assert_eq!(h.sims[1].mode().name(Personality::ArduPilot), "LOITER");
 }
+
+#[test]
+fn a_stray_heartbeat_from_another_system_does_not_lock_the_vehicle_out() {
+    let mut h = Harness::new(1, Personality::Px4, Engage::Auto);
+    // First the link carries system 7 (a stray), then the configured one.
+    let mut stray = sim(Personality::Px4, 7);
+    let now = h.now;
+    stray.handle_tick(now);
+    stray.handle_tick(now + secs(1));
+    while let Some((hh, m)) = stray.poll_transmit() {
+        if matches!(m, MavMessage::HEARTBEAT(_)) {
+            h.daemon.handle_vehicle_message(now, 0, &hh, &m);
+        }
+    }
+    assert_eq!(h.daemon.vehicles()[0].link(), LinkPhase::Mismatch(7));
+    h.daemon.start_auto(Duration::ZERO);
+    assert!(h.run_until(secs(40), |h| h.all_engaged()));
+}
