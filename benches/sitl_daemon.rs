@@ -2,7 +2,7 @@
 //! 20 Hz: CPU per second of flight, peak memory, tick duration and
 //! lateness, late ticks. A bench binary that prints a table:
 //!
-//!     cargo bench --bench sitl_daemon                 # 100 and 250 vehicles, 30 s each
+//!     cargo bench --bench sitl_daemon                 # 8, 100 and 250 vehicles, 30 s each
 //!     cargo bench --bench sitl_daemon -- 250 60       # one size, 60 s
 //!
 //! CPU and memory are the whole process (SITL fleet and daemon together),
@@ -100,13 +100,15 @@ fn run(n: usize, seconds: u64) {
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds() - cpu0;
     println!(
-        "| {n} | {seconds} | {:.3} | {:.1} | {:.3} / {:.3} | {:.2} / {:.2} | {} of {} | {:.1} |",
+        "| {n} | {seconds} | {:.3} | {:.1} | {:.3} / {:.3} | {:.2} / {:.2} | {:.1} / {:.1} | {} of {} | {:.1} |",
         cpu / wall,
         peak_rss_mb(),
         report.tick_ms.0,
         report.tick_ms.1,
         report.lateness_ms.0,
         report.lateness_ms.1,
+        report.pos_to_setpoint_ms.0,
+        report.pos_to_setpoint_ms.1,
         report.late_ticks,
         report.ticks,
         report.setpoint_rate,
@@ -121,14 +123,14 @@ fn main() {
         .collect();
     let sizes: Vec<usize> = match args.first() {
         Some(n) => vec![n.parse().expect("vehicles")],
-        None => vec![100, 250],
+        None => vec![8, 100, 250],
     };
     let seconds: u64 = args
         .get(1)
         .map(|s| s.parse().expect("seconds"))
         .unwrap_or(30);
-    println!("| vehicles | seconds | CPU (cores) | peak RSS (MB) | tick ms p50 / p99 | lateness ms p50 / p99 | late ticks | setpoints Hz/vehicle |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| vehicles | seconds | CPU (cores) | peak RSS (MB) | tick ms p50 / p99 | lateness ms p50 / p99 | position to setpoint ms p50 / p99 | late ticks | setpoints Hz/vehicle |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for n in sizes {
         run(n, seconds);
     }
