@@ -309,6 +309,23 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
     })
 }
 
+/// The local address to bind for a link, and the remote when it is known
+/// up front (udpout: on loopback when the autopilot is, on every interface
+/// otherwise, at the configured fixed local port).
+pub fn endpoints(connection: &Connection) -> (SocketAddr, Option<SocketAddr>) {
+    match *connection {
+        Connection::UdpIn(a) => (a, None),
+        Connection::UdpOut { remote, local_port } => {
+            let ip: std::net::IpAddr = if remote.ip().is_loopback() {
+                std::net::Ipv4Addr::LOCALHOST.into()
+            } else {
+                std::net::Ipv4Addr::UNSPECIFIED.into()
+            };
+            (SocketAddr::new(ip, local_port), Some(remote))
+        }
+    }
+}
+
 async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
     UdpSocket::bind(addr)
         .await
@@ -386,17 +403,7 @@ pub async fn run(
     let (tx, mut rx) = mpsc::channel::<Inbound>(4096);
     let mut links = Vec::new();
     for (idx, v) in flight.vehicles.iter().enumerate() {
-        let (addr, remote) = match v.connection {
-            Connection::UdpIn(a) => (a, None),
-            Connection::UdpOut { remote, local_port } => {
-                let ip: std::net::IpAddr = if remote.ip().is_loopback() {
-                    std::net::Ipv4Addr::LOCALHOST.into()
-                } else {
-                    std::net::Ipv4Addr::UNSPECIFIED.into()
-                };
-                (SocketAddr::new(ip, local_port), Some(remote))
-            }
-        };
+        let (addr, remote) = endpoints(&v.connection);
         let socket = Arc::new(bind(format!("the link of {}", v.name), addr).await?);
         let rsock = socket.clone();
         let txc = tx.clone();

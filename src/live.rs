@@ -10,15 +10,15 @@ use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
-    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, MavState, MavType,
-    COMMAND_LONG_DATA, HEARTBEAT_DATA, PARAM_REQUEST_READ_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavParamType, COMMAND_LONG_DATA,
+    PARAM_REQUEST_READ_DATA,
 };
 use mavlink::MavHeader;
 use tokio::net::UdpSocket;
 
 use crate::config::{Config, Connection};
-use crate::link::{decode_datagram, LinkError};
-use crate::vehicle::{Autopilot, FlightMode, COMPANION_COMPONENT_ID};
+use crate::link::{decode_datagram, endpoints, LinkError};
+use crate::vehicle::{companion_heartbeat, Autopilot, FlightMode, COMPANION_COMPONENT_ID};
 
 /// How long to wait for each vehicle's answers.
 pub const PROBE_TIME: Duration = Duration::from_secs(4);
@@ -80,17 +80,7 @@ pub async fn probe(config: &Config) -> Result<String, LinkError> {
         .ok_or_else(|| LinkError::NotAFlight(config.source.display().to_string()))?;
     let mut out = String::new();
     for v in &flight.vehicles {
-        let (bind, mut remote): (SocketAddr, Option<SocketAddr>) = match v.connection {
-            Connection::UdpIn(a) => (a, None),
-            Connection::UdpOut { remote, local_port } => {
-                let ip: std::net::IpAddr = if remote.ip().is_loopback() {
-                    std::net::Ipv4Addr::LOCALHOST.into()
-                } else {
-                    std::net::Ipv4Addr::UNSPECIFIED.into()
-                };
-                (SocketAddr::new(ip, local_port), Some(remote))
-            }
-        };
+        let (bind, mut remote): (SocketAddr, Option<SocketAddr>) = endpoints(&v.connection);
         let sock = UdpSocket::bind(bind)
             .await
             .map_err(|source| LinkError::Bind {
@@ -108,14 +98,7 @@ pub async fn probe(config: &Config) -> Result<String, LinkError> {
             let _ = mavlink::write_v2_msg(&mut buf, header, &msg);
             buf
         };
-        let hb = send(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        }));
+        let hb = send(companion_heartbeat());
         let start = Instant::now();
         let mut buf = vec![0u8; 65536];
         let mut seen: Option<(u32, u8, Autopilot, u32, bool)> = None;

@@ -47,6 +47,18 @@ const LOCAL_POSITION_NED_ID: f32 = 32.0;
 const SYS_STATUS_ID: f32 = 1.0;
 const EXTENDED_SYS_STATE_ID: f32 = 245.0;
 
+/// Our heartbeat (SPEC 3): an onboard controller, no autopilot of its own.
+pub fn companion_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 /// Which autopilot flies the vehicle, learned from its heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Autopilot {
@@ -555,17 +567,6 @@ impl Vehicle {
         })
     }
 
-    fn heartbeat(&self) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
-    }
-
     /// Take one message from the vehicle's link.
     pub fn handle_message(&mut self, now: Duration, header: &MavHeader, msg: &MavMessage) {
         if let MavLinkVerdict::Ignore = self.admit(now, header, msg) {
@@ -1016,7 +1017,7 @@ impl Vehicle {
                 .heartbeat_sent
                 .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1))
         {
-            let hb = self.heartbeat();
+            let hb = companion_heartbeat();
             self.send(hb);
             self.heartbeat_sent = Some(now);
         }
