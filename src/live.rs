@@ -18,38 +18,11 @@ use tokio::net::UdpSocket;
 
 use crate::config::{Config, Connection};
 use crate::link::{decode_datagram, endpoints, LinkError};
+use crate::safety::{assess_failsafe, FailsafeParams};
 use crate::vehicle::{companion_heartbeat, Autopilot, FlightMode, COMPANION_COMPONENT_ID};
 
 /// How long to wait for each vehicle's answers.
 pub const PROBE_TIME: Duration = Duration::from_secs(4);
-
-/// What the daemon does if it dies, per autopilot and failsafe parameter
-/// (the README's table, in words).
-pub fn failsafe_words(ap: Autopilot, name: &str, value: f64) -> String {
-    match (ap, name) {
-        (Autopilot::Px4, "COM_OF_LOSS_T") => format!(
-            "after {value:.1} s without setpoints PX4 leaves OFFBOARD (action: COM_OBL_RC_ACT)"
-        ),
-        (Autopilot::Px4, "COM_OBL_RC_ACT") => {
-            let action = match value as i64 {
-                0 => "Position mode (hold where it is)",
-                1 => "Altitude mode",
-                2 => "Manual/Stabilized",
-                3 => "Return",
-                4 => "Land",
-                5 => "Hold (AUTO.LOITER)",
-                6 => "Terminate",
-                7 => "Disarm",
-                _ => "an unknown action",
-            };
-            format!("offboard-loss action {}: {action}", value as i64)
-        }
-        (Autopilot::ArduPilot, "GUID_TIMEOUT") => format!(
-            "after {value:.1} s without setpoints ArduPilot stops and holds position in GUIDED"
-        ),
-        _ => format!("{name} = {value}"),
-    }
-}
 
 fn param_id(name: &str) -> mavlink::types::CharArray<16> {
     mavlink::types::CharArray::from(name)
@@ -223,7 +196,28 @@ pub async fn probe(config: &Config) -> Result<String, LinkError> {
                     None => out += "  GPS origin: not reported\n",
                 }
                 for (name, value) in &params {
-                    out += &format!("  {name} = {value}: {}\n", failsafe_words(ap, name, *value));
+                    out += &format!("  {name} = {value}\n");
+                }
+                let get = |n: &str| params.iter().find(|(k, _)| k == n).map(|(_, v)| *v);
+                let fp = match ap {
+                    Autopilot::Px4 => FailsafeParams::Px4 {
+                        com_of_loss_t: get("COM_OF_LOSS_T").map(|v| v as f32),
+                        com_obl_rc_act: get("COM_OBL_RC_ACT").map(|v| v as i32),
+                    },
+                    Autopilot::ArduPilot => FailsafeParams::ArduPilot {
+                        guid_timeout: get("GUID_TIMEOUT").map(|v| v as f32),
+                    },
+                };
+                let r = assess_failsafe(&fp, config.formation.v_max);
+                out += &format!(
+                    "  if the daemon dies: {}{}\n",
+                    r.after_s
+                        .map(|t| format!("after {t:.1} s, "))
+                        .unwrap_or_default(),
+                    r.action
+                );
+                for w in &r.warnings {
+                    out += &format!("  warning: {w}\n");
                 }
                 if params.is_empty() {
                     out += "  failsafe parameters: not reported\n";

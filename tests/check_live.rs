@@ -58,6 +58,10 @@ fn check_live_reports_px4_vehicles_and_their_offboard_loss_failsafe() {
     );
     assert!(out.contains("COM_OF_LOSS_T = 1"), "{out}");
     assert!(out.contains("COM_OBL_RC_ACT = 0"), "{out}");
+    // What the vehicle does when the daemon dies, in words, with a warning:
+    // Position mode (0) needs a pilot on RC.
+    assert!(out.contains("if the daemon dies: after 1.0 s, "), "{out}");
+    assert!(out.contains("warning: "), "{out}");
     // The second entry says system 3 but the vehicle is system 2.
     assert!(
         out.contains("PX4 system 2 component 1 (MISMATCH with the configuration)"),
@@ -71,5 +75,6 @@ fn check_live_reports_ardupilot_guided_timeout() {
     let (out, untouched) = probe(Personality::ArduPilot);
     assert!(out.contains("ArduPilot system 1 component 1"), "{out}");
     assert!(out.contains("GUID_TIMEOUT = 3"), "{out}");
+    assert!(out.contains("if the daemon dies: after 3.0 s, "), "{out}");
     assert!(untouched);
 }
