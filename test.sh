@@ -21,6 +21,7 @@ fi
 # `formationd sitl`, and fails (never skips) without it.
 export FORMATIOND_PYTHON="$VENV/bin/python"
 
-# Benchmarks are never run here; only checked to compile.
-cargo build --workspace --benches --quiet
+# Benchmarks are never run here; only checked to compile (in the dev
+# profile, sharing the test build's dependencies).
+cargo build --workspace --benches --profile dev --quiet
 cargo test --workspace --quiet -- --test-threads=2
