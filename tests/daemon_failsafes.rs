@@ -339,3 +339,56 @@ fn a_stray_heartbeat_from_another_system_does_not_lock_the_vehicle_out() {
     h.daemon.start_auto(Duration::ZERO);
     assert!(h.run_until(secs(40), |h| h.all_engaged()));
 }
+
+#[test]
+fn a_followed_target_moves_the_centre_with_its_global_position() {
+    use formationd::field::Vec3;
+    let offset = Vec3::new(0.0, 0.0, -25.0);
+    let centre = CentreMotion::Follow { sysid: 9, offset };
+    let mut h = Harness::with(
+        1,
+        Personality::Px4,
+        Engage::Auto,
+        core(formation(), centre, true),
+    );
+    // The target: another simulated vehicle, 40 m north of the reference,
+    // flying north at 2 m/s; its GLOBAL_POSITION_INT reaches the daemon on
+    // vehicle 1's link.
+    let target_cfg = formationd_sitl::VehicleConfig::new(
+        Personality::Px4,
+        9,
+        formationd_sitl::GeoPoint {
+            lat_deg: harness::REFERENCE.0,
+            lon_deg: harness::REFERENCE.1,
+            alt_m: harness::REFERENCE.2,
+        },
+        (40.0, 0.0),
+    );
+    let mut target = formationd_sitl::SimVehicle::new(target_cfg);
+    let mut t = Duration::ZERO;
+    let mut last = None;
+    for _ in 0..60 {
+        t += Duration::from_millis(100);
+        target.handle_tick(t);
+        while let Some((hh, m)) = target.poll_transmit() {
+            if let MavMessage::GLOBAL_POSITION_INT(g) = &m {
+                let mut g = g.clone();
+                g.vx = 200; // 2 m/s north, in cm/s
+                last = Some(g.clone());
+                h.daemon
+                    .handle_vehicle_message(t, 0, &hh, &MavMessage::GLOBAL_POSITION_INT(g));
+            }
+        }
+    }
+    assert!(last.is_some(), "the target sent no GLOBAL_POSITION_INT");
+    let (c, c_dot) = h.daemon.centre(t, Duration::ZERO);
+    // The target stands 40 m north of the fleet origin on the ground.
+    assert!(
+        (c - (Vec3::new(40.0, 0.0, 0.0) + offset)).norm() < 0.05,
+        "{c:?}"
+    );
+    assert!(
+        (c_dot - Vec3::new(2.0, 0.0, 0.0)).norm() < 1e-9,
+        "{c_dot:?}"
+    );
+}
