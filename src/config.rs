@@ -493,6 +493,16 @@ pub enum Connection {
         /// the first client address).
         local_port: u16,
     },
+    /// Connect to a TCP server (SITL's 5760, a telemetry radio bridge);
+    /// reconnected when it drops.
+    TcpOut(std::net::SocketAddr),
+    /// A serial device (telemetry radio, USB) at a baud rate.
+    Serial {
+        /// Device path, e.g. `/dev/ttyACM0`.
+        device: PathBuf,
+        /// Baud rate.
+        baud: u32,
+    },
 }
 
 /// One `[[vehicle]]`.
@@ -1338,29 +1348,48 @@ impl Validator {
     }
 }
 
-/// Parse `udpin:ADDR:PORT` or `udpout:HOST:PORT`.
+/// Parse `udpin:ADDR:PORT`, `udpout:ADDR:PORT`, `tcpout:ADDR:PORT` or
+/// `serial:DEVICE:BAUD`.
 pub fn parse_connection(s: &str, local_port: Option<i64>) -> Result<Connection, String> {
-    let (scheme, rest) = s
-        .split_once(':')
-        .ok_or_else(|| "must be udpin:ADDRESS:PORT or udpout:ADDRESS:PORT".to_string())?;
-    let addr: std::net::SocketAddr = rest
-        .parse()
-        .map_err(|_| format!("{rest:?} is not ADDRESS:PORT (a numeric IP address and a port)"))?;
+    let usage = "must be udpin:ADDRESS:PORT, udpout:ADDRESS:PORT, tcpout:ADDRESS:PORT or serial:DEVICE:BAUD";
+    let (scheme, rest) = s.split_once(':').ok_or_else(|| usage.to_string())?;
+    if local_port.is_some() && scheme != "udpout" {
+        return Err(format!(
+            "local_port applies to udpout only ({scheme} has no local port to fix)"
+        ));
+    }
+    let addr = || -> Result<std::net::SocketAddr, String> {
+        rest.parse()
+            .map_err(|_| format!("{rest:?} is not ADDRESS:PORT (a numeric IP address and a port)"))
+    };
     match scheme {
-        "udpin" => {
-            if local_port.is_some() {
-                return Err("local_port applies to udpout only (udpin binds the given port)".into());
-            }
-            Ok(Connection::UdpIn(addr))
-        }
+        "udpin" => Ok(Connection::UdpIn(addr()?)),
         "udpout" => Ok(Connection::UdpOut {
-            remote: addr,
+            remote: addr()?,
             local_port: local_port.unwrap_or(0).clamp(0, 65535) as u16,
         }),
-        "tcpout" | "tcpin" | "serial" => Err(format!(
-            "{scheme} links are not supported yet; use udpin or udpout (a UDP bridge such as mavlink-router serves serial and TCP autopilots)"
-        )),
-        other => Err(format!("unknown link type {other:?}: use udpin or udpout")),
+        "tcpout" => Ok(Connection::TcpOut(addr()?)),
+        "serial" => {
+            let (device, baud) = rest.rsplit_once(':').ok_or_else(|| {
+                format!("{rest:?}: give the device and the baud rate, serial:/dev/ttyACM0:57600")
+            })?;
+            let baud: u32 = baud
+                .parse()
+                .ok()
+                .filter(|b| (300..=4_000_000).contains(b))
+                .ok_or_else(|| format!("{baud:?} is not a baud rate (300..4000000)"))?;
+            if device.is_empty() {
+                return Err("the serial device path is empty".into());
+            }
+            Ok(Connection::Serial {
+                device: PathBuf::from(device),
+                baud,
+            })
+        }
+        "tcpin" => {
+            Err("tcpin is not supported: the autopilot is the TCP server; use tcpout".into())
+        }
+        other => Err(format!("unknown link type {other:?}: {usage}")),
     }
 }
 

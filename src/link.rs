@@ -111,7 +111,7 @@ struct CtlRequest {
 enum Inbound {
     Vehicle {
         idx: usize,
-        from: SocketAddr,
+        from: Option<SocketAddr>,
         bytes: Vec<u8>,
         at: Instant,
     },
@@ -120,9 +120,20 @@ enum Inbound {
     },
 }
 
+/// How frames leave for one autopilot.
+enum Tx {
+    /// A UDP socket; the remote is learnt from the first datagram on udpin.
+    Udp {
+        socket: Arc<UdpSocket>,
+        remote: Option<SocketAddr>,
+        learn: bool,
+    },
+    /// A byte stream (TCP, serial) served by its own task.
+    Stream(mpsc::Sender<Vec<u8>>),
+}
+
 struct Link {
-    socket: Arc<UdpSocket>,
-    remote: Option<SocketAddr>,
+    tx: Tx,
     seq: u8,
     tlog: Option<crate::tlog::TlogWriter>,
 }
@@ -264,7 +275,8 @@ pub fn vehicle_configs(flight: &Flight, dry_run: bool) -> Vec<VehicleConfig> {
             position_timeout: Duration::from_secs_f64(d.position_timeout),
             hold_after: Duration::from_secs_f64(d.hold_after),
             link_timeout: Duration::from_secs_f64(d.link_timeout),
-            announce: matches!(v.connection, Connection::UdpOut { .. }),
+            // Only on udpin must the autopilot speak first.
+            announce: !matches!(v.connection, Connection::UdpIn(_)),
             dry_run,
         })
         .collect()
@@ -309,20 +321,22 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
     })
 }
 
-/// The local address to bind for a link, and the remote when it is known
-/// up front (udpout: on loopback when the autopilot is, on every interface
-/// otherwise, at the configured fixed local port).
-pub fn endpoints(connection: &Connection) -> (SocketAddr, Option<SocketAddr>) {
+/// The local address to bind for a UDP link, and the remote when it is
+/// known up front (udpout: on loopback when the autopilot is, on every
+/// interface otherwise, at the configured fixed local port); `None` for
+/// stream links.
+pub fn endpoints(connection: &Connection) -> Option<(SocketAddr, Option<SocketAddr>)> {
     match *connection {
-        Connection::UdpIn(a) => (a, None),
+        Connection::UdpIn(a) => Some((a, None)),
         Connection::UdpOut { remote, local_port } => {
             let ip: std::net::IpAddr = if remote.ip().is_loopback() {
                 std::net::Ipv4Addr::LOCALHOST.into()
             } else {
                 std::net::Ipv4Addr::UNSPECIFIED.into()
             };
-            (SocketAddr::new(ip, local_port), Some(remote))
+            Some((SocketAddr::new(ip, local_port), Some(remote)))
         }
+        Connection::TcpOut(_) | Connection::Serial { .. } => None,
     }
 }
 
@@ -357,6 +371,13 @@ pub struct NoWatch;
 impl Watch for NoWatch {
     fn tick(&mut self, _now: Duration, _daemon: &Daemon) -> bool {
         false
+    }
+}
+
+/// A borrowed watcher, so the caller can read it after the run.
+impl<W: Watch> Watch for &mut W {
+    fn tick(&mut self, now: Duration, daemon: &Daemon) -> bool {
+        (**self).tick(now, daemon)
     }
 }
 
@@ -403,33 +424,35 @@ pub async fn run(
     let (tx, mut rx) = mpsc::channel::<Inbound>(4096);
     let mut links = Vec::new();
     for (idx, v) in flight.vehicles.iter().enumerate() {
-        let (addr, remote) = endpoints(&v.connection);
-        let socket = Arc::new(bind(format!("the link of {}", v.name), addr).await?);
-        let rsock = socket.clone();
-        let txc = tx.clone();
-        tokio::spawn(async move {
-            let mut buf = vec![0u8; 65536];
-            loop {
-                match rsock.recv_from(&mut buf).await {
-                    Ok((n, from)) => {
-                        let msg = Inbound::Vehicle {
-                            idx,
-                            from,
-                            bytes: buf[..n].to_vec(),
-                            at: Instant::now(),
-                        };
-                        if txc.send(msg).await.is_err() {
-                            break;
-                        }
-                    }
-                    Err(e) => {
-                        // ICMP port unreachable and the like: note and go on.
-                        debug!("link {idx}: receive error {e}");
-                        tokio::time::sleep(Duration::from_millis(5)).await;
-                    }
+        let tx_kind = match &v.connection {
+            Connection::UdpIn(a) | Connection::UdpOut { remote: a, .. } => {
+                let (addr, remote) = endpoints(&v.connection).unwrap_or((*a, None));
+                let socket = Arc::new(bind(format!("the link of {}", v.name), addr).await?);
+                spawn_udp_reader(idx, socket.clone(), tx.clone());
+                Tx::Udp {
+                    socket,
+                    remote,
+                    learn: matches!(v.connection, Connection::UdpIn(_)),
                 }
             }
-        });
+            Connection::TcpOut(addr) => {
+                let (out_tx, out_rx) = mpsc::channel(1024);
+                tokio::spawn(tcp_link(idx, *addr, v.name.clone(), tx.clone(), out_rx));
+                Tx::Stream(out_tx)
+            }
+            Connection::Serial { device, baud } => {
+                let (out_tx, out_rx) = mpsc::channel(1024);
+                serial_link(
+                    idx,
+                    device.clone(),
+                    *baud,
+                    v.name.clone(),
+                    tx.clone(),
+                    out_rx,
+                )?;
+                Tx::Stream(out_tx)
+            }
+        };
         let tlog = match &flight.daemon.tlog {
             Some(dir) => {
                 let path = dir.join(format!("{}.tlog", v.name));
@@ -441,8 +464,7 @@ pub async fn run(
             None => None,
         };
         links.push(Link {
-            socket,
-            remote,
+            tx: tx_kind,
             seq: 0,
             tlog,
         });
@@ -538,9 +560,9 @@ pub async fn run(
                 let now = start.elapsed();
                 match msg {
                     Inbound::Vehicle { idx, from, bytes, at } => {
-                        if let Some(link) = links.get_mut(idx) {
-                            if link.remote.is_none() || matches!(flight.vehicles[idx].connection, Connection::UdpIn(_)) {
-                                link.remote = Some(from);
+                        if let (Some(Link { tx: Tx::Udp { remote, learn, .. }, .. }), Some(from)) = (links.get_mut(idx), from) {
+                            if remote.is_none() || *learn {
+                                *remote = Some(from);
                             }
                         }
                         let mut msgs = Vec::new();
@@ -717,23 +739,209 @@ fn total_setpoints(d: &Daemon) -> u64 {
 fn flush(daemon: &mut Daemon, links: &mut [Link], buf: &mut Vec<u8>) {
     for (i, link) in links.iter_mut().enumerate() {
         while let Some((mut h, m)) = daemon.poll_vehicle_transmit(i) {
-            let Some(remote) = link.remote else {
+            if let Tx::Udp { remote: None, .. } = link.tx {
                 // udpin before the autopilot spoke: nothing can be sent (SPEC 3.5).
                 continue;
-            };
+            }
             h.sequence = link.seq;
             link.seq = link.seq.wrapping_add(1);
             buf.clear();
-            if mavlink::write_v2_msg(buf, h, &m).is_ok() {
-                if let Some(t) = link.tlog.as_mut() {
-                    let _ = t.write_frame(unix_micros(), buf);
+            if mavlink::write_v2_msg(buf, h, &m).is_err() {
+                continue;
+            }
+            if let Some(t) = link.tlog.as_mut() {
+                let _ = t.write_frame(unix_micros(), buf);
+            }
+            match &link.tx {
+                Tx::Udp {
+                    socket,
+                    remote: Some(remote),
+                    ..
+                } => {
+                    if let Err(e) = socket.try_send_to(buf, *remote) {
+                        debug!("link {i}: send failed: {e}");
+                    }
                 }
-                if let Err(e) = link.socket.try_send_to(buf, remote) {
-                    debug!("link {i}: send failed: {e}");
+                Tx::Udp { remote: None, .. } => {}
+                Tx::Stream(out) => {
+                    // A full queue means the stream is stuck: drop, never block the loop.
+                    if out.try_send(buf.clone()).is_err() {
+                        debug!("link {i}: stream queue full or closed");
+                    }
                 }
             }
         }
     }
+}
+
+fn spawn_udp_reader(idx: usize, socket: Arc<UdpSocket>, tx: mpsc::Sender<Inbound>) {
+    tokio::spawn(async move {
+        let mut buf = vec![0u8; 65536];
+        loop {
+            match socket.recv_from(&mut buf).await {
+                Ok((n, from)) => {
+                    let msg = Inbound::Vehicle {
+                        idx,
+                        from: Some(from),
+                        bytes: buf[..n].to_vec(),
+                        at: Instant::now(),
+                    };
+                    if tx.send(msg).await.is_err() {
+                        break;
+                    }
+                }
+                Err(e) => {
+                    // ICMP port unreachable and the like: note and go on.
+                    debug!("link {idx}: receive error {e}");
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                }
+            }
+        }
+    });
+}
+
+/// A TCP client link: connect (again after a drop, once a second), pass
+/// each whole frame in as its own "datagram", write what the loop sends.
+async fn tcp_link(
+    idx: usize,
+    addr: SocketAddr,
+    name: String,
+    tx: mpsc::Sender<Inbound>,
+    mut out: mpsc::Receiver<Vec<u8>>,
+) {
+    use mavlink::{AsyncMavlinkReader, MAVLinkMessageRaw};
+    use tokio::io::AsyncWriteExt;
+    let mut warned = false;
+    loop {
+        let stream = match tokio::net::TcpStream::connect(addr).await {
+            Ok(s) => s,
+            Err(e) => {
+                if !warned {
+                    warn!("{name}: cannot connect to {addr}: {e}; retrying every second");
+                    warned = true;
+                }
+                // Drop what was queued meanwhile: it is stale.
+                while out.try_recv().is_ok() {}
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                continue;
+            }
+        };
+        info!("{name}: connected to {addr}");
+        warned = false;
+        let _ = stream.set_nodelay(true);
+        let (r, mut w) = stream.into_split();
+        let mut reader = AsyncMavlinkReader::new(r);
+        let read = async {
+            loop {
+                match reader.read_any_raw_message::<MavMessage>().await {
+                    Ok(raw) => {
+                        let bytes = match &raw {
+                            MAVLinkMessageRaw::V1(f) => f.raw_bytes().to_vec(),
+                            MAVLinkMessageRaw::V2(f) => f.raw_bytes().to_vec(),
+                        };
+                        let msg = Inbound::Vehicle {
+                            idx,
+                            from: None,
+                            bytes,
+                            at: Instant::now(),
+                        };
+                        if tx.send(msg).await.is_err() {
+                            return true;
+                        }
+                    }
+                    Err(mavlink::error::MessageReadError::Parse(_)) => continue,
+                    Err(mavlink::error::MessageReadError::Io(e)) => {
+                        warn!("{name}: TCP link to {addr} closed: {e}");
+                        return false;
+                    }
+                }
+            }
+        };
+        let write = async {
+            while let Some(frame) = out.recv().await {
+                if let Err(e) = w.write_all(&frame).await {
+                    warn!("{name}: TCP write to {addr} failed: {e}");
+                    return false;
+                }
+            }
+            true
+        };
+        let done = tokio::select! {
+            d = read => d,
+            d = write => d,
+        };
+        if done {
+            return;
+        }
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    }
+}
+
+/// A serial link: a reader thread and a writer thread on the device.
+fn serial_link(
+    idx: usize,
+    device: PathBuf,
+    baud: u32,
+    name: String,
+    tx: mpsc::Sender<Inbound>,
+    mut out: mpsc::Receiver<Vec<u8>>,
+) -> Result<(), LinkError> {
+    use mavlink::MAVLinkMessageRaw;
+    use std::io::Write as _;
+    let port = serialport::new(device.to_string_lossy(), baud)
+        .timeout(Duration::from_millis(200))
+        .open()
+        .map_err(|e| LinkError::Bind {
+            what: format!("the serial link of {name}"),
+            addr: format!("{}:{baud}", device.display()),
+            source: std::io::Error::other(e.to_string()),
+        })?;
+    let mut writer = port.try_clone().map_err(|e| LinkError::Bind {
+        what: format!("the serial link of {name}"),
+        addr: device.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    let reader_name = name.clone();
+    std::thread::spawn(move || {
+        let mut reader = MavlinkReader::new(port);
+        loop {
+            match reader.read_any_raw_message::<MavMessage>() {
+                Ok(raw) => {
+                    let bytes = match &raw {
+                        MAVLinkMessageRaw::V1(f) => f.raw_bytes().to_vec(),
+                        MAVLinkMessageRaw::V2(f) => f.raw_bytes().to_vec(),
+                    };
+                    let msg = Inbound::Vehicle {
+                        idx,
+                        from: None,
+                        bytes,
+                        at: Instant::now(),
+                    };
+                    if tx.blocking_send(msg).is_err() {
+                        return;
+                    }
+                }
+                Err(mavlink::error::MessageReadError::Parse(_)) => continue,
+                Err(mavlink::error::MessageReadError::Io(e)) => {
+                    if e.kind() != std::io::ErrorKind::TimedOut {
+                        debug!("{reader_name}: serial read: {e}");
+                        std::thread::sleep(Duration::from_millis(50));
+                    }
+                    if tx.is_closed() {
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    std::thread::spawn(move || {
+        while let Some(frame) = out.blocking_recv() {
+            if let Err(e) = writer.write_all(&frame) {
+                debug!("{name}: serial write: {e}");
+            }
+        }
+    });
+    Ok(())
 }
 
 /// Answer one control-socket line.

@@ -6,7 +6,6 @@
 //! `GPS_GLOBAL_ORIGIN` and `PARAM_REQUEST_READ`s: requests for data, never a
 //! mode change, an arm or a setpoint.
 
-use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
@@ -53,7 +52,13 @@ pub async fn probe(config: &Config) -> Result<String, LinkError> {
         .ok_or_else(|| LinkError::NotAFlight(config.source.display().to_string()))?;
     let mut out = String::new();
     for v in &flight.vehicles {
-        let (bind, mut remote): (SocketAddr, Option<SocketAddr>) = endpoints(&v.connection);
+        let Some((bind, mut remote)) = endpoints(&v.connection) else {
+            out += &format!(
+                "{} (configured system {}):\n  not probed: check --live speaks UDP links only\n",
+                v.name, v.sysid
+            );
+            continue;
+        };
         let sock = UdpSocket::bind(bind)
             .await
             .map_err(|source| LinkError::Bind {
