@@ -212,10 +212,33 @@ fn term_key(t: &AvoidTerm) -> [u64; 6] {
     ]
 }
 
-/// The command for every agent of a fleet, by the naive neighbour sum
-/// (every agent considers every other). `agents` must be in ascending id
-/// order; the result is in the same order.
+/// The command for every agent of a fleet (SPEC 1.5). `agents` are
+/// `(id, position)` in the fleet frame (NED metres), in ascending id order;
+/// `centre` in NED metres, `centre_velocity` in m/s; the result is in the
+/// order of `agents`.
+///
+/// Uses the grid neighbour search ([`super::FleetGrid`]) from
+/// [`super::GRID_MIN_AGENTS`] agents on and the naive sum below that; both
+/// give the same bits (SPEC section 0).
 pub fn fleet_tick(
+    params: &FieldParams,
+    agents: &[(u32, Vec3)],
+    centre: Vec3,
+    centre_velocity: Vec3,
+    obstacles: &[Obstacle],
+) -> Vec<Terms> {
+    if agents.len() < super::GRID_MIN_AGENTS {
+        fleet_tick_naive(params, agents, centre, centre_velocity, obstacles)
+    } else {
+        super::fleet_tick_grid(params, agents, centre, centre_velocity, obstacles)
+    }
+}
+
+/// The command for every agent of a fleet, by the naive neighbour sum
+/// (every agent considers every other and every obstacle): O(N^2), the
+/// reference the grid search is tested against. Arguments and result as
+/// [`fleet_tick`].
+pub fn fleet_tick_naive(
     params: &FieldParams,
     agents: &[(u32, Vec3)],
     centre: Vec3,

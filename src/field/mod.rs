@@ -6,16 +6,21 @@
 //!
 //! All positions are in the fleet frame (local NED, metres); velocities in
 //! m/s. Other agents' contributions are summed in ascending id order
-//! (SPEC section 0), whatever order they are given in.
+//! (SPEC section 0), whatever order they are given in, so the naive
+//! neighbour sum and the grid search of [`grid`](NeighbourGrid) give the
+//! same bits.
 
 mod avoid;
 mod command;
+mod grid;
 mod shape;
 
 pub use avoid::{pair_push, AvoidTerm};
 pub use command::{
-    agent_command, agent_command_with, cap, fleet_tick, AgentInput, FieldParams, Obstacle, Terms,
+    agent_command, agent_command_with, cap, fleet_tick, fleet_tick_naive, AgentInput, FieldParams,
+    Obstacle, Terms,
 };
+pub use grid::{fleet_tick_grid, FleetGrid, NeighbourGrid, GRID_MIN_AGENTS};
 pub use shape::{Shape, ShapeKind};
 
 use nalgebra::Vector3;
