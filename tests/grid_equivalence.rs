@@ -23,7 +23,8 @@ enum Place {
     Box([f64; 3]),
     /// On the lattice of integer multiples of the reach.
     ReachLattice([i32; 3]),
-    /// On the lattice of integer multiples of the grid's actual cube side.
+    /// On the lattice of integer multiples of half the grid's actual cube
+    /// side: cube borders and cube centres (where the search block flips).
     CellLattice([i32; 3]),
     /// At a chosen distance from an earlier agent.
     Offset {
@@ -41,8 +42,8 @@ fn place() -> impl Strategy<Value = Place> {
     prop_oneof![
         3 => prop::array::uniform3(-3.0f64..3.0).prop_map(Place::Box),
         2 => lattice().prop_map(Place::ReachLattice),
-        2 => lattice().prop_map(Place::CellLattice),
-        4 => (any::<usize>(), 0usize..3, any::<bool>(), 0u8..6).prop_map(|(of, axis, negative, which)| {
+        2 => prop::array::uniform3(-8i32..=8).prop_map(Place::CellLattice),
+        4 => (any::<usize>(), 0usize..3, any::<bool>(), 0u8..7).prop_map(|(of, axis, negative, which)| {
             Place::Offset { of, axis, negative, which }
         }),
         1 => (0u8..4).prop_map(Place::NonFinite),
@@ -160,7 +161,7 @@ fn resolve(p: &Place, prev: &[Vec3], dr: f64, rs: f64, cell: f64) -> Vec3 {
     match p {
         Place::Box(x) => Vec3::new(x[0], x[1], x[2]) * reach,
         Place::ReachLattice(k) => Vec3::new(k[0].into(), k[1].into(), k[2].into()) * reach,
-        Place::CellLattice(k) => Vec3::new(k[0].into(), k[1].into(), k[2].into()) * cell,
+        Place::CellLattice(k) => Vec3::new(k[0].into(), k[1].into(), k[2].into()) * (0.5 * cell),
         Place::Offset {
             of,
             axis,
@@ -178,11 +179,12 @@ fn resolve(p: &Place, prev: &[Vec3], dr: f64, rs: f64, cell: f64) -> Vec3 {
                 2 => reach,
                 3 => 0.0, // coincident
                 4 => reach * (1.0 - 1e-15),
-                _ => cell,
+                5 => 0.5 * cell,
+                _ => 1.0, // the diagonal's sign
             };
             let d = if *negative { -d } else { d };
             let mut q = base;
-            if *which == 5 {
+            if *which == 6 {
                 // A diagonal step (3-4-5 triangle) exactly one reach long in exact arithmetic.
                 q[*axis] += 0.6 * reach * d.signum();
                 q[(*axis + 1) % 3] += 0.8 * reach;
@@ -454,16 +456,16 @@ fn spec6_fleets_match_naive_and_interact() {
     }
 }
 
-/// Hand-made border cases: every pair of agents on the corners of a cube of
-/// side exactly the reach, and of one cube side, with an agent exactly at
-/// `dr_avoid` and one exactly at `r_spacing`.
+/// Hand-made border cases: agents on the corners of cubes of side exactly
+/// the reach, half the grid's cube side, and `dr_avoid`, with an agent
+/// exactly at `dr_avoid` and one exactly at `r_spacing`.
 #[test]
 fn corners_and_thresholds_match_naive() {
     let dr_avoid = 3.0;
     let r_spacing = 5.0;
     let mut g = NeighbourGrid::new();
     g.rebuild(r_spacing, std::iter::empty());
-    for side in [r_spacing, g.cell_size(), dr_avoid] {
+    for side in [r_spacing, 0.5 * g.cell_size(), g.cell_size(), dr_avoid] {
         let mut agents = Vec::new();
         for k in 0..27u32 {
             let p = Vec3::new(

@@ -2,10 +2,13 @@
 //! 1.4 and 6).
 //!
 //! The naive tick lets every agent look at every other: O(N^2). Here the
-//! fleet frame is cut into cubes whose side is (a hair more than) the reach
-//! of the pushes, `max(dr_avoid, r_spacing)` for agents and the largest
-//! radius for obstacles (SPEC 3.3), so everyone an agent can feel lies in
-//! its own cube or one of the 26 around it.
+//! fleet frame is cut into cubes whose side is (a hair more than) twice the
+//! reach of the pushes, `max(dr_avoid, r_spacing)` for agents and the
+//! largest radius for obstacles (SPEC 3.3). Everyone within reach of a
+//! point then lies in the 2 x 2 x 2 block of cubes on the point's side of
+//! its own cube's centre along each axis: 8 cubes to look in. (Cubes of one
+//! reach need 27; measured slower on SPEC 6's fleets, where most cubes hold
+//! at most one agent and the probes, not the distance checks, cost.)
 //!
 //! The search only chooses *candidates*: it never drops an agent that
 //! [`pair_push`](super::pair_push) would accept and may keep a few that it
@@ -15,14 +18,15 @@
 //! as the naive tick: the result is the same bits (tested in
 //! `tests/grid_equivalence.rs`).
 //!
-//! Why a cube's side is `reach * (1 + 1e-5)` and not `reach` itself: with
-//! rounding, two points whose computed distance is just below `reach` may
-//! be a few ulps more than `reach` apart along one axis; the margin keeps
-//! them in neighbouring cubes. The margin is enough for cube coordinates up
-//! to `2^30` (about a billion cubes from the origin); a finite point beyond
-//! that is kept in a short "far" list that every query scans, and a query
-//! from such a point scans everything. Non-finite points are in no cube: the
-//! field ignores them (they are never within reach of anything).
+//! Why a cube's side is `2 reach (1 + 1e-5)` and not exactly `2 reach`:
+//! with rounding, two points whose computed distance is just below `reach`
+//! may be a few ulps more than `reach` apart along one axis, and a point's
+//! cube coordinates are rounded too; the margin (5e-6 of a cube on the tight
+//! side) covers both with room to spare for cube coordinates up to `2^30`
+//! (rounding there is below 5e-7 of a cube). A finite point beyond that is
+//! kept in a short "far" list that every query scans, and a query from such
+//! a point scans everything. Non-finite points are in no cube: the field
+//! ignores them (they are never within reach of anything).
 //!
 //! Cubes live in an open-addressing hash table that is rebuilt in place each
 //! tick; a [`FleetGrid`] kept across ticks allocates nothing once its
@@ -30,7 +34,7 @@
 
 use super::{agent_command_with, AgentInput, AvoidTerm, FieldParams, Obstacle, Terms, Vec3};
 
-/// Relative margin of the cube side over the reach (see the module docs).
+/// Relative margin of the cube side over twice the reach (see the module docs).
 const CELL_MARGIN: f64 = 1e-5;
 
 /// Largest cube coordinate (in cubes from the origin, per axis) a point may
@@ -125,7 +129,7 @@ impl NeighbourGrid {
         Self::default()
     }
 
-    /// The side of a cube, metres (`reach * (1 + 1e-5)`), or 0 when the
+    /// The side of a cube, metres (`2 reach (1 + 1e-5)`), or 0 when the
     /// reach gave no usable cube size and every query scans every point.
     pub fn cell_size(&self) -> f64 {
         self.cell
@@ -154,7 +158,7 @@ impl NeighbourGrid {
                 self.all.push((i as u32, p));
             }
         }
-        let cell = reach * (1.0 + CELL_MARGIN);
+        let cell = 2.0 * reach * (1.0 + CELL_MARGIN);
         let inv_cell = 1.0 / cell;
         self.everyone =
             !(reach > 0.0 && cell.is_finite() && inv_cell.is_finite() && inv_cell > 0.0);
@@ -211,16 +215,28 @@ impl NeighbourGrid {
 
     /// The cube of a finite point, or `None` if it is too far out for one.
     fn key_of(&self, p: &Vec3) -> Option<[i32; 3]> {
+        self.locate(p).map(|(key, _)| key)
+    }
+
+    /// The cube of a finite point and the lowest corner of the 2 x 2 x 2
+    /// block to search around it (per axis: the cube below if the point is
+    /// in the lower half of its cube, else its own), or `None` if it is too
+    /// far out for a cube.
+    fn locate(&self, p: &Vec3) -> Option<([i32; 3], [i32; 3])> {
         let mut key = [0i32; 3];
-        for (k, x) in key.iter_mut().zip(p.iter()) {
-            let q = (x * self.inv_cell).floor();
-            if !(q.abs() <= CELL_LIMIT) {
+        let mut low = [0i32; 3];
+        for ((k, l), x) in key.iter_mut().zip(low.iter_mut()).zip(p.iter()) {
+            let q = x * self.inv_cell;
+            let cube = q.floor();
+            if !(cube.abs() <= CELL_LIMIT) {
                 return None;
             }
             // In range by the check above: the cast is exact.
-            *k = q as i32;
+            *k = cube as i32;
+            // Rounding of q - cube is at most an ulp of q: within the margin.
+            *l = if q - cube < 0.5 { *k - 1 } else { *k };
         }
-        Some(key)
+        Some((key, low))
     }
 
     /// Count one more point in the cube `key`; returns its slot.
@@ -260,10 +276,11 @@ impl NeighbourGrid {
     }
 
     /// Call `f(index, position)` for every point that may be within the
-    /// grid's reach of `p`: everyone in the 27 cubes around `p`'s, plus the
-    /// far list (or every point, for a far `p` or in "everyone" mode). In no
-    /// particular order; nothing for a non-finite `p`. May include points
-    /// beyond the reach, and `p` itself if it is one of the points.
+    /// grid's reach of `p`: everyone in the 8 cubes of the block around
+    /// `p`, plus the far list (or every point, for a far `p` or in
+    /// "everyone" mode). In no particular order; nothing for a non-finite
+    /// `p`. May include points beyond the reach, and `p` itself if it is one
+    /// of the points.
     pub fn for_each_candidate<F>(&self, p: &Vec3, mut f: F)
     where
         F: FnMut(u32, &Vec3),
@@ -271,16 +288,16 @@ impl NeighbourGrid {
         if !finite(p) {
             return;
         }
-        let key = if self.everyone { None } else { self.key_of(p) };
-        let Some([x, y, z]) = key else {
+        let block = if self.everyone { None } else { self.locate(p) };
+        let Some((_, [x, y, z])) = block else {
             for (i, q) in &self.all {
                 f(*i, q);
             }
             return;
         };
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
+        for dx in 0..2 {
+            for dy in 0..2 {
+                for dz in 0..2 {
                     for (i, q) in self.cell_points([x + dx, y + dy, z + dz]) {
                         f(*i, q);
                     }
@@ -454,8 +471,9 @@ mod tests {
     fn finds_neighbours_across_cell_borders() {
         let reach = 2.0;
         let mut g = NeighbourGrid::new();
-        let c = reach * (1.0 + CELL_MARGIN);
-        // Points on and around the cube borders, some just in reach of each other.
+        let c = 2.0 * reach * (1.0 + CELL_MARGIN);
+        let h = 0.5 * c;
+        // Points on and around the cube borders and centres, some just in reach of each other.
         let points = vec![
             Vec3::new(0.0, 0.0, 0.0),
             Vec3::new(c, 0.0, 0.0),
@@ -465,6 +483,10 @@ mod tests {
             Vec3::new(reach - 1e-9, 0.0, 0.0),
             Vec3::new(0.0, -reach + 1e-9, 0.0),
             Vec3::new(0.0, 0.0, reach),
+            Vec3::new(h, h, h),
+            Vec3::new(h + reach - 1e-9, h, h - reach + 1e-9),
+            Vec3::new(-h, c + h, 0.0),
+            Vec3::new(-h, c + h - reach + 1e-9, 0.0),
         ];
         g.rebuild(reach, points.iter().copied());
         assert_eq!(g.cell_size(), c);
@@ -479,7 +501,7 @@ mod tests {
             assert!(out.windows(2).all(|w| w[0] < w[1]), "ascending: {out:?}");
             assert!(!out.contains(&(i as u32)));
         }
-        // Exactly at the reach is out for the field, and 3 cubes away is out of the search.
+        // Two cubes away is out of the search.
         g.neighbours(&points[0], reach, Some(0), &mut out);
         assert!(!out.contains(&4));
     }
