@@ -227,12 +227,15 @@ impl NeighbourGrid {
         let mut low = [0i32; 3];
         for ((k, l), x) in key.iter_mut().zip(low.iter_mut()).zip(p.iter()) {
             let q = x * self.inv_cell;
-            let cube = q.floor();
-            if !(cube.abs() <= CELL_LIMIT) {
+            if !(q.abs() <= CELL_LIMIT) {
                 return None;
             }
-            // In range by the check above: the cast is exact.
-            *k = cube as i32;
+            // `floor` without the libm call (x86-64's baseline has no
+            // rounding instruction): in range by the check above, so the
+            // truncating cast is exact.
+            let t = q as i32;
+            *k = if f64::from(t) > q { t - 1 } else { t };
+            let cube = f64::from(*k);
             // Rounding of q - cube is at most an ulp of q: within the margin.
             *l = if q - cube < 0.5 { *k - 1 } else { *k };
         }
