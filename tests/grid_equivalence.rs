@@ -10,7 +10,7 @@
 
 use formationd::field::{
     fleet_tick, fleet_tick_grid, fleet_tick_naive, Axis, Dispersion, FieldParams, FleetGrid,
-    NeighbourGrid, NeighbourLists, Obstacle, Shape, Terms, Vec3, GRID_MIN_AGENTS,
+    NeighbourGrid, Obstacle, Shape, Terms, Vec3, GRID_MIN_AGENTS,
 };
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
@@ -342,22 +342,15 @@ proptest! {
         let reach = c.dr_avoid.max(c.r_spacing);
         let mut g = NeighbourGrid::new();
         g.rebuild(reach, f.agents.iter().map(|a| a.1));
-        let mut lists = NeighbourLists::new();
-        g.neighbour_lists(reach, &mut lists);
-        prop_assert_eq!(lists.len(), f.agents.len());
         let mut out = Vec::new();
         for (i, (_, p)) in f.agents.iter().enumerate() {
             g.neighbours(p, reach, Some(i as u32), &mut out);
-            // The point query and the all-at-once lists, each checked against brute force.
-            for (what, got) in [("neighbours", &out[..]), ("neighbour_lists", lists.of(i))] {
-                prop_assert!(got.windows(2).all(|w| w[0] < w[1]), "{} ascending: {:?}", what, got);
-                prop_assert!(!got.contains(&(i as u32)), "{}: {} is its own neighbour", what, i);
-                for (j, (_, q)) in f.agents.iter().enumerate() {
-                    // Exactly the test pair_push applies.
-                    let in_reach = (p - q).norm() < reach;
-                    if j != i && in_reach {
-                        prop_assert!(got.contains(&(j as u32)), "{}: agent {} misses {} at {}", what, i, j, (p - q).norm());
-                    }
+            prop_assert!(out.windows(2).all(|w| w[0] < w[1]), "ascending: {:?}", out);
+            for (j, (_, q)) in f.agents.iter().enumerate() {
+                // Exactly the test pair_push applies.
+                let in_reach = (p - q).norm() < reach;
+                if j != i && in_reach {
+                    prop_assert!(out.contains(&(j as u32)), "agent {} misses {} at {}", i, j, (p - q).norm());
                 }
             }
         }

@@ -2,18 +2,13 @@
 //! 1.4 and 6).
 //!
 //! The naive tick lets every agent look at every other: O(N^2). Here the
-//! fleet frame is cut into cubes whose side is (a hair more than) the reach
-//! of the pushes, `max(dr_avoid, r_spacing)` for agents and the largest
-//! radius for obstacles (SPEC 3.3), so everyone an agent can feel lies in
-//! its own cube or one of the 26 around it.
-//!
-//! The fleet tick finds every agent's neighbours at once
-//! ([`NeighbourGrid::neighbour_lists`]): each pair of cubes is visited once
-//! (a cube with itself and with 13 of its 26 neighbours, the "half shell"),
-//! each pair of agents is tested once and, if near, entered in both lists.
-//! That halves the distance tests and shares each cube's 14 look-ups among
-//! its agents (measured faster than 27 look-ups per agent, and than 8 per
-//! agent with cubes of twice the reach; see `BENCHMARKS.md`).
+//! fleet frame is cut into cubes whose side is (a hair more than) twice the
+//! reach of the pushes, `max(dr_avoid, r_spacing)` for agents and the
+//! largest radius for obstacles (SPEC 3.3). Everyone within reach of a
+//! point then lies in the 2 x 2 x 2 block of cubes on the point's side of
+//! its own cube's centre along each axis: 8 cubes to look in. (Cubes of one
+//! reach need 27; measured slower on SPEC 6's fleets, where most cubes hold
+//! at most one agent and the probes, not the distance checks, cost.)
 //!
 //! The search only chooses *candidates*: it never drops an agent that
 //! [`pair_push`](super::pair_push) would accept and may keep a few that it
@@ -23,14 +18,15 @@
 //! as the naive tick: the result is the same bits (tested in
 //! `tests/grid_equivalence.rs`).
 //!
-//! Why a cube's side is `reach (1 + 1e-5)` and not exactly `reach`: with
-//! rounding, two points whose computed distance is just below `reach` may
-//! be a few ulps more than `reach` apart along one axis, and a point's cube
-//! coordinates are rounded too; the margin (1e-5 of a cube) covers both with
-//! room to spare for cube coordinates up to `2^30` (rounding there is below
-//! 5e-7 of a cube). A finite point beyond that is kept in a short "far" list
-//! that is tested against everyone. Non-finite points are in no cube: the
-//! field ignores them (they are never within reach of anything).
+//! Why a cube's side is `2 reach (1 + 1e-5)` and not exactly `2 reach`:
+//! with rounding, two points whose computed distance is just below `reach`
+//! may be a few ulps more than `reach` apart along one axis, and a point's
+//! cube coordinates are rounded too; the margin (5e-6 of a cube on the tight
+//! side) covers both with room to spare for cube coordinates up to `2^30`
+//! (rounding there is below 5e-7 of a cube). A finite point beyond that is
+//! kept in a short "far" list that every query scans, and a query from such
+//! a point scans everything. Non-finite points are in no cube: the field
+//! ignores them (they are never within reach of anything).
 //!
 //! Cubes live in an open-addressing hash table that is rebuilt in place each
 //! tick; a [`FleetGrid`] kept across ticks allocates nothing once its
@@ -38,7 +34,7 @@
 
 use super::{agent_command_with, AgentInput, AvoidTerm, FieldParams, Obstacle, Terms, Vec3};
 
-/// Relative margin of the cube side over the reach (see the module docs).
+/// Relative margin of the cube side over twice the reach (see the module docs).
 const CELL_MARGIN: f64 = 1e-5;
 
 /// Largest cube coordinate (in cubes from the origin, per axis) a point may
@@ -113,67 +109,6 @@ pub struct NeighbourGrid {
     all: Vec<(u32, Vec3)>,
     /// Where each finite point went (by its place in `all`), used while building.
     placement: Vec<Placement>,
-    /// How many points (finite or not) the grid was built from.
-    n_points: usize,
-}
-
-/// The 13 neighbours of a cube that come "after" it (the first non-zero
-/// offset positive): with the cube itself, every pair of neighbouring cubes
-/// is visited exactly once.
-const HALF_SHELL: [[i32; 3]; 13] = [
-    [0, 0, 1],
-    [0, 1, -1],
-    [0, 1, 0],
-    [0, 1, 1],
-    [1, -1, -1],
-    [1, -1, 0],
-    [1, -1, 1],
-    [1, 0, -1],
-    [1, 0, 0],
-    [1, 0, 1],
-    [1, 1, -1],
-    [1, 1, 0],
-    [1, 1, 1],
-];
-
-/// Every point's neighbour list (indices, ascending), as built by
-/// [`NeighbourGrid::neighbour_lists`]; its buffers are reused from one
-/// build to the next.
-#[derive(Debug, Clone, Default)]
-pub struct NeighbourLists {
-    /// `items[offsets[i]..offsets[i + 1]]` is point `i`'s list.
-    offsets: Vec<u32>,
-    items: Vec<u32>,
-    /// Near pairs, both ways round, while building.
-    pairs: Vec<(u32, u32)>,
-    /// Fill positions while building.
-    cursor: Vec<u32>,
-}
-
-impl NeighbourLists {
-    /// Empty lists.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// The number of points the lists are for.
-    pub fn len(&self) -> usize {
-        self.offsets.len().saturating_sub(1)
-    }
-
-    /// Whether the lists are for no points at all.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// The neighbours of point `i` (indices, ascending; empty for an index
-    /// out of range).
-    pub fn of(&self, i: usize) -> &[u32] {
-        match (self.offsets.get(i), self.offsets.get(i + 1)) {
-            (Some(&a), Some(&b)) => &self.items[a as usize..b as usize],
-            _ => &[],
-        }
-    }
 }
 
 fn finite(v: &Vec3) -> bool {
@@ -194,7 +129,7 @@ impl NeighbourGrid {
         Self::default()
     }
 
-    /// The side of a cube, metres (`reach (1 + 1e-5)`), or 0 when the
+    /// The side of a cube, metres (`2 reach (1 + 1e-5)`), or 0 when the
     /// reach gave no usable cube size and every query scans every point.
     pub fn cell_size(&self) -> f64 {
         self.cell
@@ -203,12 +138,6 @@ impl NeighbourGrid {
     /// The reach the grid was last built for, metres.
     pub fn reach(&self) -> f64 {
         self.reach
-    }
-
-    /// Whether the grid is in "everyone" mode (its reach gave no usable
-    /// cube size): every query returns every finite point.
-    pub fn is_everyone(&self) -> bool {
-        self.everyone
     }
 
     /// Rebuild the grid over `points` (fleet frame, NED metres) for
@@ -220,18 +149,16 @@ impl NeighbourGrid {
         I: IntoIterator<Item = Vec3>,
     {
         self.reach = reach;
-        self.n_points = 0;
         self.entries.clear();
         self.far.clear();
         self.all.clear();
         self.placement.clear();
         for (i, p) in points.into_iter().enumerate() {
-            self.n_points = i + 1;
             if finite(&p) {
                 self.all.push((i as u32, p));
             }
         }
-        let cell = reach * (1.0 + CELL_MARGIN);
+        let cell = 2.0 * reach * (1.0 + CELL_MARGIN);
         let inv_cell = 1.0 / cell;
         self.everyone =
             !(reach > 0.0 && cell.is_finite() && inv_cell.is_finite() && inv_cell > 0.0);
@@ -288,8 +215,17 @@ impl NeighbourGrid {
 
     /// The cube of a finite point, or `None` if it is too far out for one.
     fn key_of(&self, p: &Vec3) -> Option<[i32; 3]> {
+        self.locate(p).map(|(key, _)| key)
+    }
+
+    /// The cube of a finite point and the lowest corner of the 2 x 2 x 2
+    /// block to search around it (per axis: the cube below if the point is
+    /// in the lower half of its cube, else its own), or `None` if it is too
+    /// far out for a cube.
+    fn locate(&self, p: &Vec3) -> Option<([i32; 3], [i32; 3])> {
         let mut key = [0i32; 3];
-        for (k, x) in key.iter_mut().zip(p.iter()) {
+        let mut low = [0i32; 3];
+        for ((k, l), x) in key.iter_mut().zip(low.iter_mut()).zip(p.iter()) {
             let q = x * self.inv_cell;
             if !(q.abs() <= CELL_LIMIT) {
                 return None;
@@ -299,8 +235,11 @@ impl NeighbourGrid {
             // truncating cast is exact.
             let t = q as i32;
             *k = if f64::from(t) > q { t - 1 } else { t };
+            let cube = f64::from(*k);
+            // Rounding of q - cube is at most an ulp of q: within the margin.
+            *l = if q - cube < 0.5 { *k - 1 } else { *k };
         }
-        Some(key)
+        Some((key, low))
     }
 
     /// Count one more point in the cube `key`; returns its slot.
@@ -340,10 +279,11 @@ impl NeighbourGrid {
     }
 
     /// Call `f(index, position)` for every point that may be within the
-    /// grid's reach of `p`: everyone in the 27 cubes around `p`'s, plus the
-    /// far list (or every point, for a far `p` or in "everyone" mode). In no
-    /// particular order; nothing for a non-finite `p`. May include points
-    /// beyond the reach, and `p` itself if it is one of the points.
+    /// grid's reach of `p`: everyone in the 8 cubes of the block around
+    /// `p`, plus the far list (or every point, for a far `p` or in
+    /// "everyone" mode). In no particular order; nothing for a non-finite
+    /// `p`. May include points beyond the reach, and `p` itself if it is one
+    /// of the points.
     pub fn for_each_candidate<F>(&self, p: &Vec3, mut f: F)
     where
         F: FnMut(u32, &Vec3),
@@ -351,16 +291,16 @@ impl NeighbourGrid {
         if !finite(p) {
             return;
         }
-        let key = if self.everyone { None } else { self.key_of(p) };
-        let Some([x, y, z]) = key else {
+        let block = if self.everyone { None } else { self.locate(p) };
+        let Some((_, [x, y, z])) = block else {
             for (i, q) in &self.all {
                 f(*i, q);
             }
             return;
         };
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
+        for dx in 0..2 {
+            for dy in 0..2 {
+                for dz in 0..2 {
                     for (i, q) in self.cell_points([x + dx, y + dy, z + dz]) {
                         f(*i, q);
                     }
@@ -389,90 +329,13 @@ impl NeighbourGrid {
     }
 }
 
-impl NeighbourGrid {
-    /// Every point's neighbours at once, into `out`: for each point the
-    /// indices of the other points that may be within `reach` metres of it
-    /// (at most the grid's reach), ascending. Everyone whose distance the
-    /// field computes as below `reach` is in; a few just beyond it may be
-    /// too. Non-finite points have empty lists. In "everyone" mode every
-    /// finite point is everyone else's neighbour (O(N^2) memory: callers
-    /// with large sets check [`NeighbourGrid::is_everyone`] first).
-    pub fn neighbour_lists(&self, reach: f64, out: &mut NeighbourLists) {
-        let limit = reach * reach * (1.0 + FILTER_SLACK);
-        let near = |p: &Vec3, q: &Vec3| self.everyone || (p - q).norm_squared() <= limit;
-        let pairs = &mut out.pairs;
-        pairs.clear();
-        let mut test = |(i, p): &(u32, Vec3), (j, q): &(u32, Vec3)| {
-            if near(p, q) {
-                pairs.push((*i, *j));
-                pairs.push((*j, *i));
-            }
-        };
-        if self.everyone {
-            for (k, a) in self.all.iter().enumerate() {
-                for b in &self.all[k + 1..] {
-                    test(a, b);
-                }
-            }
-        } else {
-            for slot in self.slots.iter().filter(|s| s.len != 0) {
-                let start = slot.start as usize;
-                let here = &self.entries[start..start + slot.len as usize];
-                for (k, a) in here.iter().enumerate() {
-                    for b in &here[k + 1..] {
-                        test(a, b);
-                    }
-                }
-                let [x, y, z] = slot.key;
-                for [dx, dy, dz] in HALF_SHELL {
-                    let there = self.cell_points([x + dx, y + dy, z + dz]);
-                    for a in here {
-                        for b in there {
-                            test(a, b);
-                        }
-                    }
-                }
-            }
-            for (k, a) in self.far.iter().enumerate() {
-                for b in self.entries.iter().chain(&self.far[k + 1..]) {
-                    test(a, b);
-                }
-            }
-        }
-
-        // Counting sort of the pairs by their first point.
-        let n = self.n_points;
-        out.offsets.clear();
-        out.offsets.resize(n + 1, 0);
-        for (i, _) in out.pairs.iter() {
-            out.offsets[*i as usize + 1] += 1;
-        }
-        for k in 0..n {
-            out.offsets[k + 1] += out.offsets[k];
-        }
-        out.cursor.clear();
-        out.cursor.extend_from_slice(&out.offsets[..n]);
-        out.items.clear();
-        out.items.resize(out.pairs.len(), 0);
-        for (i, j) in out.pairs.iter() {
-            let c = &mut out.cursor[*i as usize];
-            out.items[*c as usize] = *j;
-            *c += 1;
-        }
-        for k in 0..n {
-            let (a, b) = (out.offsets[k] as usize, out.offsets[k + 1] as usize);
-            out.items[a..b].sort_unstable();
-        }
-    }
-}
-
 /// The fleet field tick with grid neighbour search, keeping its buffers
 /// from one tick to the next.
 #[derive(Debug, Clone, Default)]
 pub struct FleetGrid {
     agents: NeighbourGrid,
-    lists: NeighbourLists,
     obstacles: NeighbourGrid,
+    near_agents: Vec<u32>,
     near_obstacles: Vec<u32>,
     others: Vec<(u32, Vec3)>,
     obstacle_buf: Vec<Obstacle>,
@@ -506,11 +369,6 @@ impl FleetGrid {
         // pair_push's reach for two agents.
         let reach = params.dr_avoid.max(params.r_spacing);
         self.agents.rebuild(reach, agents.iter().map(|(_, p)| *p));
-        // No usable cube size: everyone is a candidate, as in the naive sum.
-        let everyone = self.agents.is_everyone();
-        if !everyone {
-            self.agents.neighbour_lists(reach, &mut self.lists);
-        }
 
         let search_obstacles = obstacles.len() > OBSTACLE_GRID_MIN;
         if search_obstacles {
@@ -525,14 +383,11 @@ impl FleetGrid {
         }
 
         for (k, (id, pos)) in agents.iter().enumerate() {
-            let others: &[(u32, Vec3)] = if everyone {
-                agents
-            } else {
-                self.others.clear();
-                self.others
-                    .extend(self.lists.of(k).iter().map(|&j| agents[j as usize]));
-                &self.others
-            };
+            self.agents
+                .neighbours(pos, reach, Some(k as u32), &mut self.near_agents);
+            self.others.clear();
+            self.others
+                .extend(self.near_agents.iter().map(|&j| agents[j as usize]));
 
             let near_obstacles: &[Obstacle] = if search_obstacles {
                 self.near_obstacles.clear();
@@ -559,7 +414,7 @@ impl FleetGrid {
                     pos: *pos,
                     centre,
                     centre_velocity,
-                    others,
+                    others: &self.others,
                     obstacles: near_obstacles,
                 },
                 &mut self.scratch,
@@ -619,7 +474,7 @@ mod tests {
     fn finds_neighbours_across_cell_borders() {
         let reach = 2.0;
         let mut g = NeighbourGrid::new();
-        let c = reach * (1.0 + CELL_MARGIN);
+        let c = 2.0 * reach * (1.0 + CELL_MARGIN);
         let h = 0.5 * c;
         // Points on and around the cube borders and centres, some just in reach of each other.
         let points = vec![
@@ -697,13 +552,6 @@ mod tests {
         g.rebuild(f64::INFINITY, points.iter().copied());
         g.neighbours(&points[0], f64::INFINITY, Some(0), &mut out);
         assert_eq!(out, vec![1]);
-        assert!(g.is_everyone());
-        let mut lists = NeighbourLists::new();
-        g.neighbour_lists(f64::INFINITY, &mut lists);
-        assert_eq!(
-            (lists.of(0), lists.of(1), lists.of(2)),
-            (&[1][..], &[0][..], &[][..])
-        );
     }
 
     #[test]
@@ -716,14 +564,7 @@ mod tests {
         );
         g.neighbours(&Vec3::new(10.2, 0.0, 0.0), 1.0, None, &mut out);
         assert_eq!(out, vec![19, 20, 21, 22]);
-        let mut lists = NeighbourLists::new();
-        g.neighbour_lists(1.0, &mut lists);
-        assert_eq!(lists.len(), 100);
-        assert_eq!(lists.of(20), &[18, 19, 21, 22]);
-        assert_eq!(lists.of(0), &[1, 2]);
         g.rebuild(1.0, [Vec3::new(50.0, 0.0, 0.0)]);
-        g.neighbour_lists(1.0, &mut lists);
-        assert_eq!((lists.len(), lists.of(0)), (1, &[][..]));
         g.neighbours(&Vec3::new(10.0, 0.0, 0.0), 1.0, None, &mut out);
         assert!(out.is_empty());
         g.neighbours(&Vec3::new(50.5, 0.0, 0.0), 1.0, None, &mut out);

@@ -20,7 +20,7 @@ pub use command::{
     agent_command, agent_command_with, cap, fleet_tick, fleet_tick_naive, AgentInput, FieldParams,
     Obstacle, Terms,
 };
-pub use grid::{fleet_tick_grid, FleetGrid, NeighbourGrid, NeighbourLists, GRID_MIN_AGENTS};
+pub use grid::{fleet_tick_grid, FleetGrid, NeighbourGrid, GRID_MIN_AGENTS};
 pub use shape::{Shape, ShapeKind};
 
 use nalgebra::Vector3;
