@@ -22,8 +22,8 @@
 //! with rounding, two points whose computed distance is just below `reach`
 //! may be a few ulps more than `reach` apart along one axis, and a point's
 //! cube coordinates are rounded too; the margin (5e-6 of a cube on the tight
-//! side) covers both with room to spare for cube coordinates up to `2^30`
-//! (rounding there is below 5e-7 of a cube). A finite point beyond that is
+//! side) covers both with room to spare for cube coordinates up to `2^20`
+//! (rounding there is below 1e-9 of a cube). A finite point beyond that is
 //! kept in a short "far" list that every query scans, and a query from such
 //! a point scans everything. Non-finite points are in no cube: the field
 //! ignores them (they are never within reach of anything).
@@ -38,8 +38,12 @@ use super::{agent_command_with, AgentInput, AvoidTerm, FieldParams, Obstacle, Te
 const CELL_MARGIN: f64 = 1e-5;
 
 /// Largest cube coordinate (in cubes from the origin, per axis) a point may
-/// have and still be put in a cube.
-const CELL_LIMIT: f64 = (1u64 << 30) as f64;
+/// have and still be put in a cube: the coordinates of a cube and of its
+/// neighbours, plus [`KEY_OFFSET`], fit the 21 bits each gets in a key.
+const CELL_LIMIT: f64 = ((1u64 << 20) - 2) as f64;
+
+/// Added to each cube coordinate to make it positive in a key.
+const KEY_OFFSET: i32 = 1 << 20;
 
 /// Relative slack of the distance filter: it keeps a candidate whose squared
 /// distance is at most `reach^2 (1 + FILTER_SLACK)`, a hair more than
@@ -58,7 +62,8 @@ pub const GRID_MIN_AGENTS: usize = 32;
 /// One cube of the hash table. `len == 0` marks an empty slot.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
-    key: [i32; 3],
+    /// The cube's coordinates, packed by [`pack`].
+    key: u64,
     /// Index of the cube's first point in `entries` (after the build).
     start: u32,
     /// Number of points in the cube.
@@ -66,7 +71,7 @@ struct Slot {
 }
 
 const EMPTY_SLOT: Slot = Slot {
-    key: [0; 3],
+    key: 0,
     start: 0,
     len: 0,
 };
@@ -115,12 +120,16 @@ fn finite(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-fn hash(key: [i32; 3]) -> u64 {
-    let x = u64::from(key[0] as u32);
-    let y = u64::from(key[1] as u32);
-    let z = u64::from(key[2] as u32);
-    let h = (x.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ y).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ z;
-    h.wrapping_mul(0x1656_67B1_9E37_79F9)
+/// A cube's coordinates (each within `CELL_LIMIT + 1` of 0) as one key,
+/// 21 bits each.
+fn pack(key: [i32; 3]) -> u64 {
+    let field = |c: i32| u64::from((c + KEY_OFFSET) as u32);
+    (field(key[0]) << 42) | (field(key[1]) << 21) | field(key[2])
+}
+
+/// Multiplicative hashing: the caller takes the top bits.
+fn hash(key: u64) -> u64 {
+    key.wrapping_mul(0x9E37_79B9_7F4A_7C15)
 }
 
 impl NeighbourGrid {
@@ -244,6 +253,7 @@ impl NeighbourGrid {
 
     /// Count one more point in the cube `key`; returns its slot.
     fn insert(&mut self, key: [i32; 3]) -> u32 {
+        let key = pack(key);
         let mask = self.slots.len() - 1;
         let mut i = (hash(key) >> self.shift) as usize;
         loop {
@@ -263,6 +273,7 @@ impl NeighbourGrid {
 
     /// The points of the cube `key` (empty if it has none).
     fn cell_points(&self, key: [i32; 3]) -> &[(u32, Vec3)] {
+        let key = pack(key);
         let mask = self.slots.len() - 1;
         let mut i = (hash(key) >> self.shift) as usize;
         loop {
@@ -512,7 +523,7 @@ mod tests {
     #[test]
     fn non_finite_points_are_nowhere_and_far_points_are_found() {
         let reach = 1.0;
-        let big = 1e12; // beyond 2^30 cubes of 1 m
+        let big = 1e12; // beyond 2^20 cubes of 2 m
         let points = vec![
             Vec3::new(f64::NAN, 0.0, 0.0),
             Vec3::new(big, 0.0, 0.0),
