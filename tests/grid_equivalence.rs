@@ -35,6 +35,10 @@ enum Place {
     },
     /// NaN or infinite.
     NonFinite(u8),
+    /// Far from the origin: around where the grid stops putting points in
+    /// cubes (about 2^20 cubes out, so some are in cubes and some in its
+    /// "far" list), or well beyond; coordinates of the offset in reaches.
+    Far(u8, [f64; 3]),
 }
 
 fn place() -> impl Strategy<Value = Place> {
@@ -47,6 +51,7 @@ fn place() -> impl Strategy<Value = Place> {
             Place::Offset { of, axis, negative, which }
         }),
         1 => (0u8..4).prop_map(Place::NonFinite),
+        1 => (0u8..3, prop::array::uniform3(-3.0f64..3.0)).prop_map(|(k, o)| Place::Far(k, o)),
     ]
 }
 
@@ -192,6 +197,14 @@ fn resolve(p: &Place, prev: &[Vec3], dr: f64, rs: f64, cell: f64) -> Vec3 {
                 q[*axis] += d;
             }
             q
+        }
+        Place::Far(k, o) => {
+            let base = match k {
+                0 => f64::from((1u32 << 20) - 2) * cell,
+                1 => 1e7 * cell,
+                _ => 1e15,
+            };
+            Vec3::new(base, -base, 0.5 * base) + Vec3::new(o[0], o[1], o[2]) * reach
         }
         Place::NonFinite(k) => match k {
             0 => Vec3::new(f64::NAN, 0.0, 0.0),
