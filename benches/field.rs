@@ -195,7 +195,6 @@ fn messages() -> Vec<(&'static str, MavMessage)> {
             MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
                 result: MavResult::MAV_RESULT_ACCEPTED,
-                ..COMMAND_ACK_DATA::default()
             }),
         ),
     ]

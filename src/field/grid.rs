@@ -236,7 +236,8 @@ impl NeighbourGrid {
         let mut low = [0i32; 3];
         for ((k, l), x) in key.iter_mut().zip(low.iter_mut()).zip(p.iter()) {
             let q = x * self.inv_cell;
-            if !(q.abs() <= CELL_LIMIT) {
+            // Also false for NaN (not that a finite point gives one).
+            if q.is_nan() || q.abs() > CELL_LIMIT {
                 return None;
             }
             // `floor` without the libm call (x86-64's baseline has no
@@ -524,7 +525,7 @@ mod tests {
     fn non_finite_points_are_nowhere_and_far_points_are_found() {
         let reach = 1.0;
         let big = 1e12; // beyond 2^20 cubes of 2 m
-        let points = vec![
+        let points = [
             Vec3::new(f64::NAN, 0.0, 0.0),
             Vec3::new(big, 0.0, 0.0),
             Vec3::new(big + 0.5, 0.0, 0.0),
