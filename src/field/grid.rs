@@ -55,8 +55,10 @@ const FILTER_SLACK: f64 = 1e-9;
 const OBSTACLE_GRID_MIN: usize = 8;
 
 /// Fleets smaller than this are ticked naively by [`super::fleet_tick`]:
-/// building the grid costs more than it saves (measured, see
-/// `BENCHMARKS.md`). The result is the same bits either way.
+/// building the grid costs more than it saves (on SPEC 6's fleets naive is
+/// faster at 10 agents and 2.5 times slower at 100, see `BENCHMARKS.md`;
+/// 32 is a round number in between, not a measured crossover). The result
+/// is the same bits either way.
 pub const GRID_MIN_AGENTS: usize = 32;
 
 /// One cube of the hash table. `len == 0` marks an empty slot.
