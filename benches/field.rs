@@ -5,14 +5,14 @@
 //! fleet is SPEC 6's: `N` agents at random on a sphere of
 //! `r_star = dr_avoid sqrt(N) / 2` (a quarter of its capacity), `dr_avoid =
 //! 3` m, `dr_in = dr_out = 2` m, `r_spacing = auto = sqrt(4 pi T / N)`.
-//! One thread; the naive tick is skipped at N = 10,000 (about a second per
-//! tick) unless `FORMATIOND_BENCH_NAIVE_10K=1` is set.
+//! One thread. At N = 10,000 the naive tick takes about 0.2 s, so that
+//! size gets 10 samples (flat sampling) instead of 100.
 #![allow(clippy::unwrap_used)]
 
 use std::hint::black_box;
 use std::time::Duration;
 
-use criterion::{BenchmarkId, Criterion, Throughput};
+use criterion::{BenchmarkId, Criterion, SamplingMode, Throughput};
 use formationd::field::{fleet_tick_naive, Dispersion, FieldParams, FleetGrid, Shape, Terms, Vec3};
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavState, MavType,
@@ -71,14 +71,14 @@ fn spec6_fleet(n: usize) -> (FieldParams, Vec<(u32, Vec3)>) {
 }
 
 fn fleet_tick(c: &mut Criterion) {
-    let naive_10k = std::env::var_os("FORMATIOND_BENCH_NAIVE_10K").is_some();
     let mut group = c.benchmark_group("fleet_tick");
     for n in [10usize, 100, 1_000, 10_000] {
         let (params, agents) = spec6_fleet(n);
         group.throughput(Throughput::Elements(n as u64));
         if n >= 10_000 {
             group.sample_size(10);
-            group.measurement_time(Duration::from_secs(10));
+            group.sampling_mode(SamplingMode::Flat);
+            group.measurement_time(Duration::from_secs(12));
         }
         let mut grid = FleetGrid::new();
         let mut out: Vec<Terms> = Vec::with_capacity(n);
@@ -91,12 +91,10 @@ fn fleet_tick(c: &mut Criterion) {
             &[],
             &mut out,
         );
-        if n <= 1_000 || naive_10k {
-            assert_eq!(
-                out,
-                fleet_tick_naive(&params, &agents, Vec3::zeros(), Vec3::zeros(), &[])
-            );
-        }
+        assert_eq!(
+            out,
+            fleet_tick_naive(&params, &agents, Vec3::zeros(), Vec3::zeros(), &[])
+        );
         group.bench_with_input(BenchmarkId::new("grid", n), &n, |b, _| {
             b.iter(|| {
                 grid.tick_into(
@@ -110,19 +108,17 @@ fn fleet_tick(c: &mut Criterion) {
                 black_box(&out);
             })
         });
-        if n <= 1_000 || naive_10k {
-            group.bench_with_input(BenchmarkId::new("naive", n), &n, |b, _| {
-                b.iter(|| {
-                    black_box(fleet_tick_naive(
-                        black_box(&params),
-                        black_box(&agents),
-                        Vec3::zeros(),
-                        Vec3::zeros(),
-                        &[],
-                    ))
-                })
-            });
-        }
+        group.bench_with_input(BenchmarkId::new("naive", n), &n, |b, _| {
+            b.iter(|| {
+                black_box(fleet_tick_naive(
+                    black_box(&params),
+                    black_box(&agents),
+                    Vec3::zeros(),
+                    Vec3::zeros(),
+                    &[],
+                ))
+            })
+        });
     }
     group.finish();
 }
