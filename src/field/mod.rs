@@ -7,7 +7,8 @@
 //! All positions are in the fleet frame (local NED, metres); velocities in
 //! m/s. Other agents' contributions are summed in ascending id order
 //! (SPEC section 0), whatever order they are given in, so the naive
-//! neighbour sum and the grid search of [`grid`](NeighbourGrid) give the
+//! neighbour sum ([`fleet_tick_naive`]) and the grid search
+//! ([`FleetGrid`], [`NeighbourGrid`]) give the
 //! same bits.
 
 mod avoid;
