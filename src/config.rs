@@ -401,6 +401,7 @@ struct RawSimulate {
     events: Vec<RawEvent>,
 }
 
+
 #[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawDaemon {
@@ -461,6 +462,7 @@ struct RawConfig {
     vehicle: Vec<RawVehicle>,
     peers: Option<RawPeers>,
 }
+
 
 /// Default control rate, Hz (SPEC 3: PX4 needs more than 2 Hz).
 pub const DEFAULT_RATE_HZ: f64 = 20.0;
@@ -1042,11 +1044,7 @@ impl Validator {
             None | Some("manual") => false,
             Some("auto") => true,
             Some(other) => {
-                self.bad(
-                    "daemon.engage",
-                    format!("{other:?}"),
-                    "must be \"manual\" or \"auto\"",
-                );
+                self.bad("daemon.engage", format!("{other:?}"), "must be \"manual\" or \"auto\"");
                 false
             }
         };
@@ -1058,8 +1056,7 @@ impl Validator {
             DEFAULT_POSITION_TIMEOUT,
         );
         let hold_after = self.seconds("daemon.hold_after", d.hold_after, DEFAULT_HOLD_AFTER);
-        let link_timeout =
-            self.seconds("daemon.link_timeout", d.link_timeout, DEFAULT_LINK_TIMEOUT);
+        let link_timeout = self.seconds("daemon.link_timeout", d.link_timeout, DEFAULT_LINK_TIMEOUT);
         let status_interval = self.seconds(
             "daemon.status_interval",
             d.status_interval,
@@ -1067,18 +1064,10 @@ impl Validator {
         );
         let fleet_origin = raw.fleet_origin.map(|o| {
             if !o.lat.is_finite() || !(-90.0..=90.0).contains(&o.lat) {
-                self.bad(
-                    "fleet_origin.lat",
-                    o.lat,
-                    "must be a latitude in degrees, -90..90",
-                );
+                self.bad("fleet_origin.lat", o.lat, "must be a latitude in degrees, -90..90");
             }
             if !o.lon.is_finite() || !(-180.0..=180.0).contains(&o.lon) {
-                self.bad(
-                    "fleet_origin.lon",
-                    o.lon,
-                    "must be a longitude in degrees, -180..180",
-                );
+                self.bad("fleet_origin.lon", o.lon, "must be a longitude in degrees, -180..180");
             }
             if !o.alt.is_finite() {
                 self.bad("fleet_origin.alt", o.alt, "must be finite (metres AMSL)");
@@ -1097,36 +1086,20 @@ impl Validator {
         for (i, rv) in raw.vehicle.iter().enumerate() {
             let key = format!("vehicle[{i}]");
             if !(1..=255).contains(&rv.sysid) {
-                self.bad(
-                    &format!("{key}.sysid"),
-                    rv.sysid,
-                    "must be a MAVLink system id, 1..255",
-                );
+                self.bad(&format!("{key}.sysid"), rv.sysid, "must be a MAVLink system id, 1..255");
             } else if !seen.insert(rv.sysid) {
-                self.bad(
-                    &format!("{key}.sysid"),
-                    rv.sysid,
-                    "is given to two vehicles",
-                );
+                self.bad(&format!("{key}.sysid"), rv.sysid, "is given to two vehicles");
             }
             let connection = match parse_connection(&rv.connection, rv.local_port) {
                 Ok(c) => Some(c),
                 Err(reason) => {
-                    self.bad(
-                        &format!("{key}.connection"),
-                        format!("{:?}", rv.connection),
-                        reason,
-                    );
+                    self.bad(&format!("{key}.connection"), format!("{:?}", rv.connection), reason);
                     None
                 }
             };
             if let Some(p) = rv.local_port {
                 if !(0..=65535).contains(&p) {
-                    self.bad(
-                        &format!("{key}.local_port"),
-                        p,
-                        "must be a UDP port, 0..65535",
-                    );
+                    self.bad(&format!("{key}.local_port"), p, "must be a UDP port, 0..65535");
                 }
             }
             let offset = rv
@@ -1150,16 +1123,9 @@ impl Validator {
             }
         }
         let peers = raw.peers.as_ref().map(|p| {
-            let listen_s = p
-                .listen
-                .clone()
-                .unwrap_or_else(|| DEFAULT_PEER_LISTEN.into());
+            let listen_s = p.listen.clone().unwrap_or_else(|| DEFAULT_PEER_LISTEN.into());
             let listen = listen_s.parse().unwrap_or_else(|_| {
-                self.bad(
-                    "peers.listen",
-                    format!("{listen_s:?}"),
-                    "must be ADDRESS:PORT",
-                );
+                self.bad("peers.listen", format!("{listen_s:?}"), "must be ADDRESS:PORT");
                 std::net::SocketAddr::from(([0, 0, 0, 0], 15600))
             });
             let send = p
@@ -1171,11 +1137,7 @@ impl Validator {
                 .filter_map(|(i, a)| match a.parse() {
                     Ok(x) => Some(x),
                     Err(_) => {
-                        self.bad(
-                            &format!("peers.send[{i}]"),
-                            format!("{a:?}"),
-                            "must be ADDRESS:PORT",
-                        );
+                        self.bad(&format!("peers.send[{i}]"), format!("{a:?}"), "must be ADDRESS:PORT");
                         None
                     }
                 })
@@ -1183,27 +1145,15 @@ impl Validator {
             let timeout = self.seconds("peers.timeout", p.timeout, 1.0);
             let forget = self.seconds("peers.forget", p.forget, 30.0);
             if forget <= timeout {
-                self.bad(
-                    "peers.forget",
-                    forget,
-                    format!("must be longer than peers.timeout ({timeout})"),
-                );
+                self.bad("peers.forget", forget, format!("must be longer than peers.timeout ({timeout})"));
             }
             let obstacle_growth = p.obstacle_growth.unwrap_or(0.5);
             if !obstacle_growth.is_finite() || obstacle_growth < 0.0 {
-                self.bad(
-                    "peers.obstacle_growth",
-                    obstacle_growth,
-                    "must be >= 0 (m/s)",
-                );
+                self.bad("peers.obstacle_growth", obstacle_growth, "must be >= 0 (m/s)");
             }
             if let (Some(r), Some(f)) = (p.obstacle_radius_max, formation) {
                 if !r.is_finite() || r < f.dr_avoid {
-                    self.bad(
-                        "peers.obstacle_radius_max",
-                        r,
-                        format!("must be >= dr_avoid ({})", f.dr_avoid),
-                    );
+                    self.bad("peers.obstacle_radius_max", r, format!("must be >= dr_avoid ({})", f.dr_avoid));
                 }
             }
             if let Some(m) = p.max_speed {

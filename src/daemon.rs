@@ -182,11 +182,7 @@ impl Daemon {
         }
     }
 
-    fn follow_update(
-        &mut self,
-        now: Duration,
-        g: &mavlink::dialects::common::GLOBAL_POSITION_INT_DATA,
-    ) {
+    fn follow_update(&mut self, now: Duration, g: &mavlink::dialects::common::GLOBAL_POSITION_INT_DATA) {
         let Ok(point) = GeoPoint::from_mavlink(g.lat, g.lon, g.alt) else {
             return;
         };
@@ -353,10 +349,7 @@ impl Daemon {
                 min_pair = Some(min_pair.map_or(d, |m: f64| m.min(d)));
                 if d < f.dr_avoid {
                     close += 1;
-                    warn!(
-                        "separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)",
-                        f.dr_avoid
-                    );
+                    warn!("separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)", f.dr_avoid);
                 }
             }
         }

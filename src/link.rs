@@ -225,13 +225,11 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
 }
 
 async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
-    UdpSocket::bind(addr)
-        .await
-        .map_err(|source| LinkError::Bind {
-            what,
-            addr: addr.to_string(),
-            source,
-        })
+    UdpSocket::bind(addr).await.map_err(|source| LinkError::Bind {
+        what,
+        addr: addr.to_string(),
+        source,
+    })
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -526,10 +524,7 @@ pub async fn run(
     let span = (report.seconds - since).max(1e-3);
     let sent = total_setpoints(&daemon).saturating_sub(setpoints_at_start);
     report.setpoint_rate = sent as f64 / span / links.len().max(1) as f64;
-    report.lateness_ms = (
-        percentile(&mut lateness, 0.5),
-        percentile(&mut lateness, 0.99),
-    );
+    report.lateness_ms = (percentile(&mut lateness, 0.5), percentile(&mut lateness, 0.99));
     report.pos_to_setpoint_ms = (
         percentile(&mut latencies, 0.5),
         percentile(&mut latencies, 0.99),

@@ -612,11 +612,7 @@ impl Vehicle {
             }
             MavMessage::EXTENDED_SYS_STATE(s) => self.landed = Some(s.landed_state),
             MavMessage::STATUSTEXT(t) => {
-                let text = t
-                    .text
-                    .to_str()
-                    .unwrap_or("(not UTF-8)")
-                    .trim_end_matches('\0');
+                let text = t.text.to_str().unwrap_or("(not UTF-8)").trim_end_matches('\0');
                 info!(vehicle = %self.cfg.name, "autopilot says: {text}");
             }
             _ => {}
@@ -663,12 +659,8 @@ impl Vehicle {
                 let was_lost = self.link == LinkPhase::Lost;
                 self.autopilot = Some(ap);
                 self.autopilot_component = header.component_id;
-                if self.frame.is_none()
-                    || was_lost
-                    || self.frame.as_ref().map(|f| f.projection()) != Some(ap.projection())
-                {
-                    match VehicleFrame::new(self.cfg.frame, ap.projection(), self.cfg.fleet_origin)
-                    {
+                if self.frame.is_none() || was_lost || self.frame.as_ref().map(|f| f.projection()) != Some(ap.projection()) {
+                    match VehicleFrame::new(self.cfg.frame, ap.projection(), self.cfg.fleet_origin) {
                         Ok(f) => self.frame = Some(f),
                         Err(e) => {
                             error!(vehicle = %self.cfg.name, "cannot set up the vehicle frame: {e}");
@@ -746,9 +738,7 @@ impl Vehicle {
     fn on_heartbeat(&mut self, now: Duration, hb: &HEARTBEAT_DATA) {
         let Some(ap) = self.autopilot else { return };
         let mode = FlightMode::decode(ap, hb.custom_mode);
-        let armed = hb
-            .base_mode
-            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+        let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
         if armed && !self.armed {
             self.armed_down = self.local.map(|(_, p, _)| p.z);
         }
@@ -880,15 +870,7 @@ impl Vehicle {
             }
             Purpose::Takeoff => (
                 MavCmd::MAV_CMD_NAV_TAKEOFF,
-                [
-                    0.0,
-                    0.0,
-                    0.0,
-                    f32::NAN,
-                    0.0,
-                    0.0,
-                    self.cfg.takeoff_alt as f32,
-                ],
+                [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, self.cfg.takeoff_alt as f32],
             ),
         };
         self.pending = Some(Pending {
@@ -988,11 +970,7 @@ impl Vehicle {
             LinkPhase::Handshake | LinkPhase::Up => true,
             LinkPhase::Mismatch(_) => false,
         };
-        if speak
-            && self
-                .heartbeat_sent
-                .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1))
-        {
+        if speak && self.heartbeat_sent.is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1)) {
             let hb = self.heartbeat();
             self.send(hb);
             self.heartbeat_sent = Some(now);
@@ -1048,31 +1026,26 @@ impl Vehicle {
         };
         if let Some(v) = v {
             let v = if fresh { v } else { zero };
-            let v = if v.iter().all(|x| x.is_finite()) {
-                v
-            } else {
-                zero
-            };
+            let v = if v.iter().all(|x| x.is_finite()) { v } else { zero };
             self.counters.setpoints += 1;
-            let sp =
-                MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                    time_boot_ms: now.as_millis() as u32,
-                    x: 0.0,
-                    y: 0.0,
-                    z: 0.0,
-                    vx: v.x as f32,
-                    vy: v.y as f32,
-                    vz: v.z as f32,
-                    afx: 0.0,
-                    afy: 0.0,
-                    afz: 0.0,
-                    yaw: 0.0,
-                    yaw_rate: 0.0,
-                    type_mask: PositionTargetTypemask::from_bits_truncate(VELOCITY_ONLY_TYPE_MASK),
-                    target_system: self.cfg.sysid,
-                    target_component: self.autopilot_component,
-                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-                });
+            let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                time_boot_ms: now.as_millis() as u32,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                vx: v.x as f32,
+                vy: v.y as f32,
+                vz: v.z as f32,
+                afx: 0.0,
+                afy: 0.0,
+                afz: 0.0,
+                yaw: 0.0,
+                yaw_rate: 0.0,
+                type_mask: PositionTargetTypemask::from_bits_truncate(VELOCITY_ONLY_TYPE_MASK),
+                target_system: self.cfg.sysid,
+                target_component: self.autopilot_component,
+                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            });
             self.send(sp);
         }
     }
@@ -1146,7 +1119,10 @@ impl Vehicle {
             return;
         }
         if p.attempts >= MAX_COMMAND_ATTEMPTS && p.sent_at != Duration::ZERO {
-            let words = format!("no answer to {:?} after {} tries", p.command, p.attempts);
+            let words = format!(
+                "no answer to {:?} after {} tries",
+                p.command, p.attempts
+            );
             error!(vehicle = %self.cfg.name, "{words}; giving up");
             self.pending = None;
             if matches!(self.phase, Phase::Auto(_)) {
@@ -1207,9 +1183,7 @@ fn refusal_words(ap: Option<Autopilot>, purpose: Purpose, result: MavResult) -> 
         Purpose::Takeoff => "the take-off".to_string(),
     };
     let why = match result {
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => {
-            "temporarily rejected (busy or not ready yet)"
-        }
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "temporarily rejected (busy or not ready yet)",
         MavResult::MAV_RESULT_DENIED => "denied (pre-arm or mode checks failed; see its messages)",
         MavResult::MAV_RESULT_UNSUPPORTED => "not supported by this autopilot",
         MavResult::MAV_RESULT_FAILED => "failed while executing",
