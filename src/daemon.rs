@@ -80,6 +80,8 @@ pub struct Daemon {
     formed_at: Option<Duration>,
     formed_now: bool,
     scratch: Vec<(u32, crate::field::AvoidTerm)>,
+    /// Per own vehicle at the last tick: in the band, neighbours in reach.
+    last_view: Vec<(bool, usize)>,
 }
 
 impl Daemon {
@@ -123,6 +125,7 @@ impl Daemon {
             formed_at: None,
             formed_now: false,
             scratch: Vec::new(),
+            last_view: Vec::new(),
         })
     }
 
@@ -182,7 +185,11 @@ impl Daemon {
         }
     }
 
-    fn follow_update(&mut self, now: Duration, g: &mavlink::dialects::common::GLOBAL_POSITION_INT_DATA) {
+    fn follow_update(
+        &mut self,
+        now: Duration,
+        g: &mavlink::dialects::common::GLOBAL_POSITION_INT_DATA,
+    ) {
         let Ok(point) = GeoPoint::from_mavlink(g.lat, g.lon, g.alt) else {
             return;
         };
@@ -288,7 +295,9 @@ impl Daemon {
                 let _ = self.own_table.handle_report(now, v.sysid(), now_ms, p);
             }
         }
-        while self.own_table.poll_event().is_some() {}
+        while let Some(e) = self.own_table.poll_event() {
+            info!("own vehicle: {e:?}");
+        }
         let own_snap = self.own_table.snapshot(now);
         let peer_snap = self.peers.snapshot(now);
         while let Some(e) = self.peers.poll_event() {
@@ -349,11 +358,22 @@ impl Daemon {
                 min_pair = Some(min_pair.map_or(d, |m: f64| m.min(d)));
                 if d < f.dr_avoid {
                     close += 1;
-                    warn!("separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)", f.dr_avoid);
+                    warn!(
+                        "separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)",
+                        f.dr_avoid
+                    );
                 }
             }
         }
-        let engaged_all = !self.vehicles.is_empty() && self.vehicles.iter().all(|v| v.engaged());
+        // Every own vehicle that is up and not released must be engaged: one
+        // whose link is lost is an obstacle, a released one flies on as a
+        // team member under its pilot.
+        let mut up = self
+            .vehicles
+            .iter()
+            .filter(|v| v.link() == crate::vehicle::LinkPhase::Up && !v.released())
+            .peekable();
+        let engaged_all = up.peek().is_some() && up.all(|v| v.engaged());
         if engaged_all {
             self.stats.close_pairs += close;
             if let Some(m) = min_pair {
@@ -371,6 +391,24 @@ impl Daemon {
                 self.centre_t0 = Some(now.as_secs_f64());
             }
         }
+
+        // What each own vehicle sees, for the status line.
+        let reach = spacing.max(f.dr_avoid);
+        self.last_view = (0..self.vehicles.len())
+            .map(|i| match own_fresh.iter().find(|(k, _, _)| *k == i) {
+                Some((_, id, p)) => (
+                    f.shape.in_band(f.shape.weighted_distance(&(p - c))),
+                    team.iter()
+                        .filter(|(j, q)| *j != *id as u32 && (p - q).norm() < reach)
+                        .count()
+                        + obstacles
+                            .iter()
+                            .filter(|o| (p - o.pos).norm() < o.radius)
+                            .count(),
+                ),
+                None => (false, 0),
+            })
+            .collect();
 
         // The field for each own vehicle, then its state machine.
         for (i, v) in self.vehicles.iter_mut().enumerate() {
@@ -416,6 +454,12 @@ impl Daemon {
                 self.peer_out.pop_front();
             }
         }
+    }
+
+    /// Own vehicle `i` at the last tick: (in the band, agents and obstacles
+    /// within reach).
+    pub fn view(&self, i: usize) -> (bool, usize) {
+        self.last_view.get(i).copied().unwrap_or((false, 0))
     }
 
     /// The dispersion mode in force (for reports).

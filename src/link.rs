@@ -26,6 +26,10 @@ use crate::peers::PeerParams;
 use crate::peerwire::{self, PeerPolicy, Signer};
 use crate::vehicle::{Engage, Operator, Vehicle, VehicleConfig};
 
+/// A tick that starts more than this fraction of the period after it was
+/// due counts as late (5 ms at 20 Hz).
+pub const LATE_TICK_FRACTION: f64 = 0.1;
+
 /// What can stop the daemon before it flies.
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
@@ -48,6 +52,14 @@ pub enum LinkError {
     /// A parameter is out of range.
     #[error("{0}")]
     Params(String),
+    /// A log file could not be created.
+    #[error("{}: {source}", path.display())]
+    Log {
+        /// The file.
+        path: PathBuf,
+        /// The error.
+        source: std::io::Error,
+    },
 }
 
 /// Options of `formationd run`.
@@ -76,10 +88,12 @@ pub struct RunReport {
     pub setpoint_rate: f64,
     /// Control ticks run.
     pub ticks: u64,
-    /// Ticks that started more than one period late.
+    /// Ticks that started late (more than [`LATE_TICK_FRACTION`] of the period).
     pub late_ticks: u64,
     /// Tick lateness, milliseconds, p50 and p99.
     pub lateness_ms: (f64, f64),
+    /// Time spent in one tick (field, state machines, sends), ms, p50 and p99.
+    pub tick_ms: (f64, f64),
     /// LOCAL_POSITION_NED arrival to the setpoint that used it leaving, ms, p50 and p99.
     pub pos_to_setpoint_ms: (f64, f64),
     /// Datagrams with no valid MAVLink frame, or undecodable frames.
@@ -110,6 +124,54 @@ struct Link {
     socket: Arc<UdpSocket>,
     remote: Option<SocketAddr>,
     seq: u8,
+    tlog: Option<crate::tlog::TlogWriter>,
+}
+
+fn unix_micros() -> u64 {
+    unix_now().as_micros() as u64
+}
+
+/// Append the fleet-frame rows of this tick to the CSV log.
+pub fn log_tick(
+    w: &mut crate::log::LogWriter,
+    step: u64,
+    now: Duration,
+    now_unix: Duration,
+    daemon: &Daemon,
+    formation: &crate::config::Formation,
+) -> std::io::Result<()> {
+    let (c, _) = daemon.centre(now, now_unix);
+    let f = formation;
+    let team = daemon
+        .vehicles()
+        .iter()
+        .filter(|v| v.fleet_position(now).is_some())
+        .count()
+        + daemon.peers().len();
+    let (spacing, _) = f.spacing_for(team.max(1));
+    for v in daemon.vehicles() {
+        if let Some(p) = v.fleet_position(now) {
+            let vel = v.last_setpoint().unwrap_or_default();
+            let row = crate::log::LogRow {
+                step,
+                t: now.as_secs_f64(),
+                id: v.sysid() as u32,
+                pos: [p.x, p.y, p.z],
+                vel: [vel.x, vel.y, vel.z],
+                centre: [c.x, c.y, c.z],
+                r: f.shape.weighted_distance(&(p - c)),
+                r_spacing: spacing,
+                r_star: f.shape.r_star,
+                r_in: f.shape.r_in(),
+                r_out: f.shape.r_out(),
+                gamma: f.shape.gamma,
+                lambda: f.shape.lambda,
+                dr_avoid: f.dr_avoid,
+            };
+            w.write_row(&row)?;
+        }
+    }
+    Ok(())
 }
 
 fn unix_now() -> Duration {
@@ -121,16 +183,39 @@ fn unix_now() -> Duration {
 /// Decode every MAVLink frame of one datagram; returns how many bytes runs
 /// or frames were bad (0 for a clean datagram).
 pub fn decode_datagram(bytes: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)) -> u64 {
+    decode_datagram_raw(bytes, |h, m, _| sink(h, m))
+}
+
+/// [`decode_datagram`], also giving each frame's raw bytes (for the tlog).
+pub fn decode_datagram_raw(
+    bytes: &[u8],
+    mut sink: impl FnMut(MavHeader, MavMessage, &[u8]),
+) -> u64 {
+    use mavlink::{MAVLinkMessageRaw, Message as _};
     let mut reader = MavlinkReader::new(bytes);
     let mut good = 0u64;
     let mut bad = 0u64;
     // A datagram holds at most a few dozen frames; the bound keeps a
     // hostile one from costing more.
     for _ in 0..256 {
-        match reader.read_any_message::<MavMessage>() {
-            Ok((h, m)) => {
-                good += 1;
-                sink(h, m);
+        match reader.read_any_raw_message::<MavMessage>() {
+            Ok(raw) => {
+                let header = MavHeader {
+                    system_id: raw.system_id(),
+                    component_id: raw.component_id(),
+                    sequence: raw.sequence(),
+                };
+                match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+                    Ok(m) => {
+                        good += 1;
+                        let frame = match &raw {
+                            MAVLinkMessageRaw::V1(r) => r.raw_bytes(),
+                            MAVLinkMessageRaw::V2(r) => r.raw_bytes(),
+                        };
+                        sink(header, m, frame);
+                    }
+                    Err(_) => bad += 1,
+                }
             }
             Err(mavlink::error::MessageReadError::Io(_)) => break,
             Err(mavlink::error::MessageReadError::Parse(_)) => bad += 1,
@@ -224,12 +309,31 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
     })
 }
 
+/// The local address to bind for a link, and the remote when it is known
+/// up front (udpout: on loopback when the autopilot is, on every interface
+/// otherwise, at the configured fixed local port).
+pub fn endpoints(connection: &Connection) -> (SocketAddr, Option<SocketAddr>) {
+    match *connection {
+        Connection::UdpIn(a) => (a, None),
+        Connection::UdpOut { remote, local_port } => {
+            let ip: std::net::IpAddr = if remote.ip().is_loopback() {
+                std::net::Ipv4Addr::LOCALHOST.into()
+            } else {
+                std::net::Ipv4Addr::UNSPECIFIED.into()
+            };
+            (SocketAddr::new(ip, local_port), Some(remote))
+        }
+    }
+}
+
 async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
-    UdpSocket::bind(addr).await.map_err(|source| LinkError::Bind {
-        what,
-        addr: addr.to_string(),
-        source,
-    })
+    UdpSocket::bind(addr)
+        .await
+        .map_err(|source| LinkError::Bind {
+            what,
+            addr: addr.to_string(),
+            source,
+        })
 }
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
@@ -266,6 +370,7 @@ pub async fn run(
     let flight = config
         .flight
         .as_ref()
+        .filter(|f| !f.vehicles.is_empty())
         .ok_or_else(|| LinkError::NotAFlight(config.source.display().to_string()))?;
     let core = core_config(config, flight)?;
     let vehicles: Vec<Vehicle> = vehicle_configs(flight, opts.dry_run)
@@ -298,17 +403,7 @@ pub async fn run(
     let (tx, mut rx) = mpsc::channel::<Inbound>(4096);
     let mut links = Vec::new();
     for (idx, v) in flight.vehicles.iter().enumerate() {
-        let (addr, remote) = match v.connection {
-            Connection::UdpIn(a) => (a, None),
-            Connection::UdpOut { remote, local_port } => {
-                let ip: std::net::IpAddr = if remote.ip().is_loopback() {
-                    std::net::Ipv4Addr::LOCALHOST.into()
-                } else {
-                    std::net::Ipv4Addr::UNSPECIFIED.into()
-                };
-                (SocketAddr::new(ip, local_port), Some(remote))
-            }
-        };
+        let (addr, remote) = endpoints(&v.connection);
         let socket = Arc::new(bind(format!("the link of {}", v.name), addr).await?);
         let rsock = socket.clone();
         let txc = tx.clone();
@@ -335,10 +430,21 @@ pub async fn run(
                 }
             }
         });
+        let tlog = match &flight.daemon.tlog {
+            Some(dir) => {
+                let path = dir.join(format!("{}.tlog", v.name));
+                std::fs::create_dir_all(dir)
+                    .and_then(|_| crate::tlog::TlogWriter::create(&path))
+                    .map(Some)
+                    .map_err(|source| LinkError::Log { path, source })?
+            }
+            None => None,
+        };
         links.push(Link {
             socket,
             remote,
             seq: 0,
+            tlog,
         });
     }
     let mut peer_sock: Option<(Arc<UdpSocket>, Vec<SocketAddr>)> = None;
@@ -384,16 +490,29 @@ pub async fn run(
         None => None,
     };
 
+    let mut csv = match &flight.daemon.log {
+        Some(path) => {
+            Some(
+                crate::log::LogWriter::create(path).map_err(|source| LinkError::Log {
+                    path: path.clone(),
+                    source,
+                })?,
+            )
+        }
+        None => None,
+    };
+    let mut last_flush = Instant::now();
     let start = Instant::now();
     let period = Duration::from_secs_f64(1.0 / flight.daemon.rate_hz);
     let mut timer = tokio::time::interval(period);
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut next_deadline = start;
     let status_every = Duration::from_secs_f64(flight.daemon.status_interval);
     let mut last_status = start;
     let mut lateness: Vec<f64> = Vec::new();
     let mut latencies: Vec<f64> = Vec::new();
     let mut last_pos_at: Vec<Option<Instant>> = vec![None; links.len()];
+    let mut last_setpoints: Vec<u64> = vec![0; links.len()];
+    let mut tick_durations: Vec<f64> = Vec::new();
     let mut report = RunReport {
         vehicles: links.len(),
         ..RunReport::default()
@@ -408,6 +527,7 @@ pub async fn run(
         tokio::select! {
             biased;
             _ = &mut shutdown, if shutting_down.is_none() => {
+                report.formed_at_end = daemon.formed();
                 info!("shutting down: holding engaged vehicles");
                 let now = start.elapsed();
                 daemon.begin_shutdown(now);
@@ -424,7 +544,15 @@ pub async fn run(
                             }
                         }
                         let mut msgs = Vec::new();
-                        let bad = decode_datagram(&bytes, |h, m| msgs.push((h, m)));
+                        let tlog = links.get_mut(idx).and_then(|l| l.tlog.as_mut());
+                        let stamp = unix_micros();
+                        let bad = match tlog {
+                            Some(t) => decode_datagram_raw(&bytes, |h, m, raw| {
+                                let _ = t.write_frame(stamp, raw);
+                                msgs.push((h, m));
+                            }),
+                            None => decode_datagram(&bytes, |h, m| msgs.push((h, m))),
+                        };
                         report.bad_frames += bad;
                         for (h, m) in msgs {
                             if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
@@ -445,23 +573,42 @@ pub async fn run(
             }
             _ = timer.tick() => {
                 let tick_start = Instant::now();
-                let late = tick_start.saturating_duration_since(next_deadline);
-                if next_deadline > start || report.ticks > 0 {
-                    lateness.push(late.as_secs_f64() * 1e3);
-                    if late > period {
-                        report.late_ticks += 1;
-                    }
+                // Lateness against the fixed schedule start + k * period
+                // (the timer skips missed ticks, so k is the latest due one).
+                let since = tick_start.saturating_duration_since(start).as_secs_f64();
+                let p = period.as_secs_f64();
+                let late = since - (since / p).floor() * p;
+                lateness.push(late * 1e3);
+                if late > LATE_TICK_FRACTION * p {
+                    report.late_ticks += 1;
                 }
-                next_deadline = tick_start.max(next_deadline) + period;
                 let now = start.elapsed();
                 if !auto_started && flight.daemon.engage_auto && !opts.dry_run {
                     daemon.start_auto(now);
                     auto_started = true;
                 }
                 daemon.handle_tick(now, unix_now());
+                if let Some(w) = csv.as_mut() {
+                    if let Err(e) = log_tick(w, report.ticks, now, unix_now(), &daemon, &config.formation) {
+                        warn!("flight log: {e}; logging stops");
+                        csv = None;
+                    }
+                }
+                if tick_start.duration_since(last_flush) >= Duration::from_secs(1) {
+                    last_flush = tick_start;
+                    if let Some(w) = csv.as_mut() {
+                        let _ = w.flush();
+                    }
+                    for l in links.iter_mut() {
+                        if let Some(t) = l.tlog.as_mut() {
+                            let _ = t.flush();
+                        }
+                    }
+                }
                 report.ticks += 1;
                 flush(&mut daemon, &mut links, &mut buf);
                 let sent = Instant::now();
+                tick_durations.push(sent.saturating_duration_since(tick_start).as_secs_f64() * 1e3);
                 for (i, at) in last_pos_at.iter_mut().enumerate() {
                     if let Some(a) = at.take() {
                         if daemon.vehicles()[i].engaged() {
@@ -477,20 +624,28 @@ pub async fn run(
                     }
                 }
                 if tick_start.duration_since(last_status) >= status_every {
+                    let span = tick_start.duration_since(last_status).as_secs_f64().max(1e-3);
                     last_status = tick_start;
-                    for s in daemon.status(now) {
+                    for (i, s) in daemon.status(now).into_iter().enumerate() {
+                        let (in_band, neighbours) = daemon.view(i);
+                        let rate = (s.counters.setpoints - last_setpoints[i]) as f64 / span;
+                        last_setpoints[i] = s.counters.setpoints;
                         info!(
-                            "status {}: link {:?}, mode {}, {}, phase {:?}, battery {}, setpoints {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
+                            "status {}: link {:?}, mode {}, {}, phase {:?}{}, {}, {} neighbours, setpoints {:.1} Hz, battery {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
                             s.name, s.link, s.mode,
                             if s.armed { "armed" } else { "disarmed" },
                             s.phase,
+                            if matches!(s.phase, crate::vehicle::Phase::Released) { " (released)" } else { "" },
+                            if in_band { "in band" } else { "not in band" },
+                            neighbours,
+                            rate,
                             s.battery.map(|b| format!("{b}%")).unwrap_or_else(|| "-".into()),
-                            s.counters.setpoints, s.counters.stale_ticks, s.counters.ignored,
+                            s.counters.stale_ticks, s.counters.ignored,
                             s.counters.rejected_positions, s.counters.refusals,
                         );
                     }
                     let w = daemon.wire_stats();
-                    info!("peers: {} known, {} accepted, {} rejected; bad frames from autopilots {}", daemon.peers().len(), w.accepted, w.rejected(), report.bad_frames);
+                    info!("peers: {} known, {} accepted, {} rejected; bad frames from autopilots {}; late ticks {}", daemon.peers().len(), w.accepted, w.rejected(), report.bad_frames, report.late_ticks);
                 }
                 if report.formed_at.is_none() {
                     if let Some(t) = daemon.formed_at() {
@@ -499,6 +654,7 @@ pub async fn run(
                     }
                 }
                 if shutting_down.is_none() && watch.tick(now, &daemon) {
+                    report.formed_at_end = daemon.formed();
                     info!("run complete: holding engaged vehicles");
                     daemon.begin_shutdown(now);
                     shutting_down = Some(Instant::now());
@@ -514,9 +670,16 @@ pub async fn run(
             }
         }
     }
+    if let Some(w) = csv.as_mut() {
+        let _ = w.flush();
+    }
+    for l in links.iter_mut() {
+        if let Some(t) = l.tlog.as_mut() {
+            let _ = t.flush();
+        }
+    }
     let end = start.elapsed();
     report.seconds = end.as_secs_f64();
-    report.formed_at_end = daemon.formed();
     let stats = daemon.stats();
     report.min_pair = stats.min_pair;
     report.close_pairs = stats.close_pairs;
@@ -524,7 +687,14 @@ pub async fn run(
     let span = (report.seconds - since).max(1e-3);
     let sent = total_setpoints(&daemon).saturating_sub(setpoints_at_start);
     report.setpoint_rate = sent as f64 / span / links.len().max(1) as f64;
-    report.lateness_ms = (percentile(&mut lateness, 0.5), percentile(&mut lateness, 0.99));
+    report.lateness_ms = (
+        percentile(&mut lateness, 0.5),
+        percentile(&mut lateness, 0.99),
+    );
+    report.tick_ms = (
+        percentile(&mut tick_durations, 0.5),
+        percentile(&mut tick_durations, 0.99),
+    );
     report.pos_to_setpoint_ms = (
         percentile(&mut latencies, 0.5),
         percentile(&mut latencies, 0.99),
@@ -555,6 +725,9 @@ fn flush(daemon: &mut Daemon, links: &mut [Link], buf: &mut Vec<u8>) {
             link.seq = link.seq.wrapping_add(1);
             buf.clear();
             if mavlink::write_v2_msg(buf, h, &m).is_ok() {
+                if let Some(t) = link.tlog.as_mut() {
+                    let _ = t.write_frame(unix_micros(), buf);
+                }
                 if let Err(e) = link.socket.try_send_to(buf, remote) {
                     debug!("link {i}: send failed: {e}");
                 }

@@ -47,6 +47,18 @@ const LOCAL_POSITION_NED_ID: f32 = 32.0;
 const SYS_STATUS_ID: f32 = 1.0;
 const EXTENDED_SYS_STATE_ID: f32 = 245.0;
 
+/// Our heartbeat (SPEC 3): an onboard controller, no autopilot of its own.
+pub fn companion_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 /// Which autopilot flies the vehicle, learned from its heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Autopilot {
@@ -209,7 +221,7 @@ pub enum LinkPhase {
     /// No autopilot heartbeat yet.
     AwaitHeartbeat,
     /// The autopilot's system id differs from the configuration: nothing is
-    /// ever sent to it.
+    /// sent to it (until the configured system shows up on the link).
     Mismatch(u32),
     /// Heartbeat seen; asking for positions (and origin).
     Handshake,
@@ -355,6 +367,7 @@ pub struct Vehicle {
     outbox: VecDeque<MavMessage>,
     counters: VehicleCounters,
     shutting_down: bool,
+    last_setpoint: Option<Vec3>,
 }
 
 fn header_ok(x: f32) -> bool {
@@ -387,6 +400,7 @@ impl Vehicle {
             outbox: VecDeque::new(),
             counters: VehicleCounters::default(),
             shutting_down: false,
+            last_setpoint: None,
         }
     }
 
@@ -427,7 +441,9 @@ impl Vehicle {
 
     /// Engaged: in OFFBOARD/GUIDED and flying the field (SPEC 3.2).
     pub fn engaged(&self) -> bool {
-        self.phase == Phase::Field && self.mode == Some(FlightMode::Offboard)
+        self.phase == Phase::Field
+            && self.mode == Some(FlightMode::Offboard)
+            && self.link == LinkPhase::Up
     }
 
     /// Released by a pilot or an autopilot failsafe.
@@ -459,6 +475,11 @@ impl Vehicle {
         }
         let (t, p) = self.last_fleet_position()?;
         (now.saturating_sub(t) <= self.cfg.position_timeout).then_some(p)
+    }
+
+    /// The velocity of the last setpoint queued, m/s NED.
+    pub fn last_setpoint(&self) -> Option<Vec3> {
+        self.last_setpoint
     }
 
     /// The last local velocity, m/s NED.
@@ -546,17 +567,6 @@ impl Vehicle {
         })
     }
 
-    fn heartbeat(&self) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
-    }
-
     /// Take one message from the vehicle's link.
     pub fn handle_message(&mut self, now: Duration, header: &MavHeader, msg: &MavMessage) {
         if let MavLinkVerdict::Ignore = self.admit(now, header, msg) {
@@ -612,7 +622,11 @@ impl Vehicle {
             }
             MavMessage::EXTENDED_SYS_STATE(s) => self.landed = Some(s.landed_state),
             MavMessage::STATUSTEXT(t) => {
-                let text = t.text.to_str().unwrap_or("(not UTF-8)").trim_end_matches('\0');
+                let text = t
+                    .text
+                    .to_str()
+                    .unwrap_or("(not UTF-8)")
+                    .trim_end_matches('\0');
                 info!(vehicle = %self.cfg.name, "autopilot says: {text}");
             }
             _ => {}
@@ -624,11 +638,10 @@ impl Vehicle {
     }
 
     fn admit(&mut self, now: Duration, header: &MavHeader, msg: &MavMessage) -> MavLinkVerdict {
-        if let MavLinkPhaseCheck::Mismatch = self.check_mismatch() {
-            return MavLinkVerdict::Ignore;
-        }
         match self.link {
-            LinkPhase::AwaitHeartbeat | LinkPhase::Lost => {
+            // A mismatch is not final: the configured system may still
+            // appear on the link (a stray heartbeat must not lock it out).
+            LinkPhase::AwaitHeartbeat | LinkPhase::Lost | LinkPhase::Mismatch(_) => {
                 // Only an autopilot's heartbeat opens (or reopens) the link.
                 let MavMessage::HEARTBEAT(hb) = msg else {
                     return MavLinkVerdict::Ignore;
@@ -645,6 +658,9 @@ impl Vehicle {
                     return MavLinkVerdict::Ignore;
                 }
                 if header.system_id != self.cfg.sysid as u32 {
+                    if self.link == LinkPhase::Mismatch(header.system_id) {
+                        return MavLinkVerdict::Ignore;
+                    }
                     error!(
                         vehicle = %self.cfg.name,
                         "system id mismatch: the configuration says {} but the autopilot on this link is system {}; refusing to command it (fix the configuration or the autopilot's MAV_SYS_ID / SYSID_THISMAV)",
@@ -657,10 +673,17 @@ impl Vehicle {
                     warn!(vehicle = %self.cfg.name, "autopilot type changed to {}", ap.name());
                 }
                 let was_lost = self.link == LinkPhase::Lost;
+                if let LinkPhase::Mismatch(other) = self.link {
+                    warn!(vehicle = %self.cfg.name, "the configured system {} is on the link after all (system {other} was heard before)", self.cfg.sysid);
+                }
                 self.autopilot = Some(ap);
                 self.autopilot_component = header.component_id;
-                if self.frame.is_none() || was_lost || self.frame.as_ref().map(|f| f.projection()) != Some(ap.projection()) {
-                    match VehicleFrame::new(self.cfg.frame, ap.projection(), self.cfg.fleet_origin) {
+                if self.frame.is_none()
+                    || was_lost
+                    || self.frame.as_ref().map(|f| f.projection()) != Some(ap.projection())
+                {
+                    match VehicleFrame::new(self.cfg.frame, ap.projection(), self.cfg.fleet_origin)
+                    {
                         Ok(f) => self.frame = Some(f),
                         Err(e) => {
                             error!(vehicle = %self.cfg.name, "cannot set up the vehicle frame: {e}");
@@ -691,15 +714,6 @@ impl Vehicle {
                 }
                 MavLinkVerdict::Admit
             }
-            LinkPhase::Mismatch(_) => MavLinkVerdict::Ignore,
-        }
-    }
-
-    fn check_mismatch(&self) -> MavLinkPhaseCheck {
-        if matches!(self.link, LinkPhase::Mismatch(_)) {
-            MavLinkPhaseCheck::Mismatch
-        } else {
-            MavLinkPhaseCheck::Fine
         }
     }
 
@@ -738,9 +752,14 @@ impl Vehicle {
     fn on_heartbeat(&mut self, now: Duration, hb: &HEARTBEAT_DATA) {
         let Some(ap) = self.autopilot else { return };
         let mode = FlightMode::decode(ap, hb.custom_mode);
-        let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
-        if armed && !self.armed {
+        let armed = hb
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+        if armed && self.armed_down.is_none() {
+            // Armed by someone else (a pilot): the best base we have.
             self.armed_down = self.local.map(|(_, p, _)| p.z);
+        } else if !armed && self.armed {
+            self.armed_down = None;
         }
         self.armed = armed;
         let previous = self.mode.replace(mode);
@@ -824,10 +843,25 @@ impl Vehicle {
 
     fn step_done(&mut self, now: Duration, purpose: Purpose) {
         match (purpose, self.phase.clone()) {
-            (Purpose::Arm, Phase::Auto(AutoStep::Arm)) => match self.autopilot {
-                Some(Autopilot::Px4) => self.start_step(now, AutoStep::SetOffboard),
-                _ => self.start_step(now, AutoStep::Takeoff),
-            },
+            (Purpose::Arm, Phase::Auto(AutoStep::Arm)) => {
+                // Where it stood when armed: heartbeats may come only after
+                // the climb has begun.
+                self.armed_down = self.local.map(|(_, p, _)| p.z);
+                self.step_after_arm(now);
+            }
+            _ => self.step_done_rest(now, purpose),
+        }
+    }
+
+    fn step_after_arm(&mut self, now: Duration) {
+        match self.autopilot {
+            Some(Autopilot::Px4) => self.start_step(now, AutoStep::SetOffboard),
+            _ => self.start_step(now, AutoStep::Takeoff),
+        }
+    }
+
+    fn step_done_rest(&mut self, now: Duration, purpose: Purpose) {
+        match (purpose, self.phase.clone()) {
             (Purpose::SetMode(FlightMode::Offboard), Phase::Auto(AutoStep::SetOffboard)) => {
                 match self.autopilot {
                     Some(Autopilot::Px4) => {
@@ -870,7 +904,15 @@ impl Vehicle {
             }
             Purpose::Takeoff => (
                 MavCmd::MAV_CMD_NAV_TAKEOFF,
-                [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, self.cfg.takeoff_alt as f32],
+                [
+                    0.0,
+                    0.0,
+                    0.0,
+                    f32::NAN,
+                    0.0,
+                    0.0,
+                    self.cfg.takeoff_alt as f32,
+                ],
             ),
         };
         self.pending = Some(Pending {
@@ -970,8 +1012,12 @@ impl Vehicle {
             LinkPhase::Handshake | LinkPhase::Up => true,
             LinkPhase::Mismatch(_) => false,
         };
-        if speak && self.heartbeat_sent.is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1)) {
-            let hb = self.heartbeat();
+        if speak
+            && self
+                .heartbeat_sent
+                .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1))
+        {
+            let hb = companion_heartbeat();
             self.send(hb);
             self.heartbeat_sent = Some(now);
         }
@@ -1026,26 +1072,32 @@ impl Vehicle {
         };
         if let Some(v) = v {
             let v = if fresh { v } else { zero };
-            let v = if v.iter().all(|x| x.is_finite()) { v } else { zero };
+            let v = if v.iter().all(|x| x.is_finite()) {
+                v
+            } else {
+                zero
+            };
             self.counters.setpoints += 1;
-            let sp = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms: now.as_millis() as u32,
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                vx: v.x as f32,
-                vy: v.y as f32,
-                vz: v.z as f32,
-                afx: 0.0,
-                afy: 0.0,
-                afz: 0.0,
-                yaw: 0.0,
-                yaw_rate: 0.0,
-                type_mask: PositionTargetTypemask::from_bits_truncate(VELOCITY_ONLY_TYPE_MASK),
-                target_system: self.cfg.sysid,
-                target_component: self.autopilot_component,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            });
+            self.last_setpoint = Some(v);
+            let sp =
+                MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms: now.as_millis() as u32,
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                    vx: v.x as f32,
+                    vy: v.y as f32,
+                    vz: v.z as f32,
+                    afx: 0.0,
+                    afy: 0.0,
+                    afz: 0.0,
+                    yaw: 0.0,
+                    yaw_rate: 0.0,
+                    type_mask: PositionTargetTypemask::from_bits_truncate(VELOCITY_ONLY_TYPE_MASK),
+                    target_system: self.cfg.sysid,
+                    target_component: self.autopilot_component,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                });
             self.send(sp);
         }
     }
@@ -1119,10 +1171,7 @@ impl Vehicle {
             return;
         }
         if p.attempts >= MAX_COMMAND_ATTEMPTS && p.sent_at != Duration::ZERO {
-            let words = format!(
-                "no answer to {:?} after {} tries",
-                p.command, p.attempts
-            );
+            let words = format!("no answer to {:?} after {} tries", p.command, p.attempts);
             error!(vehicle = %self.cfg.name, "{words}; giving up");
             self.pending = None;
             if matches!(self.phase, Phase::Auto(_)) {
@@ -1162,11 +1211,6 @@ enum MavLinkVerdict {
     Ignore,
 }
 
-enum MavLinkPhaseCheck {
-    Mismatch,
-    Fine,
-}
-
 fn backoff(attempts: u32) -> Duration {
     let ms = 500u64.saturating_mul(1 << attempts.min(4));
     Duration::from_millis(ms.min(4000))
@@ -1183,7 +1227,9 @@ fn refusal_words(ap: Option<Autopilot>, purpose: Purpose, result: MavResult) -> 
         Purpose::Takeoff => "the take-off".to_string(),
     };
     let why = match result {
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => "temporarily rejected (busy or not ready yet)",
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED => {
+            "temporarily rejected (busy or not ready yet)"
+        }
         MavResult::MAV_RESULT_DENIED => "denied (pre-arm or mode checks failed; see its messages)",
         MavResult::MAV_RESULT_UNSUPPORTED => "not supported by this autopilot",
         MavResult::MAV_RESULT_FAILED => "failed while executing",
