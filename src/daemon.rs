@@ -20,7 +20,7 @@ use tracing::{info, warn};
 
 use crate::centre::WaypointPath;
 use crate::config::{CentreMotion, Formation, WaypointStart};
-use crate::field::{agent_command_with, Dispersion, FieldParams, Obstacle, Vec3};
+use crate::field::{agent_command_with, Dispersion, FieldParams, NeighbourGrid, Obstacle, Vec3};
 use crate::frame::{GeoPoint, Projection};
 use crate::peers::{PeerParams, PeerTable};
 use crate::peerwire::{self, PeerPolicy, ReplayGuard, Signer, WireStats};
@@ -80,6 +80,9 @@ pub struct Daemon {
     formed_at: Option<Duration>,
     formed_now: bool,
     scratch: Vec<(u32, crate::field::AvoidTerm)>,
+    grid: NeighbourGrid,
+    near_idx: Vec<u32>,
+    near: Vec<(u32, Vec3)>,
     /// Per own vehicle at the last tick: in the band, neighbours in reach.
     last_view: Vec<(bool, usize)>,
 }
@@ -125,6 +128,9 @@ impl Daemon {
             formed_at: None,
             formed_now: false,
             scratch: Vec::new(),
+            grid: NeighbourGrid::new(),
+            near_idx: Vec::new(),
+            near: Vec::new(),
             last_view: Vec::new(),
         })
     }
@@ -392,41 +398,51 @@ impl Daemon {
             }
         }
 
-        // What each own vehicle sees, for the status line.
+        // The field for each own vehicle, then its state machine. Each one's
+        // neighbours come from a grid over the team (SPEC section 0: the
+        // same bits as the naive sum over everyone).
         let reach = spacing.max(f.dr_avoid);
-        self.last_view = (0..self.vehicles.len())
-            .map(|i| match own_fresh.iter().find(|(k, _, _)| *k == i) {
-                Some((_, id, p)) => (
-                    f.shape.in_band(f.shape.weighted_distance(&(p - c))),
-                    team.iter()
-                        .filter(|(j, q)| *j != *id as u32 && (p - q).norm() < reach)
-                        .count()
-                        + obstacles
-                            .iter()
-                            .filter(|o| (p - o.pos).norm() < o.radius)
-                            .count(),
-                ),
-                None => (false, 0),
-            })
-            .collect();
-
-        // The field for each own vehicle, then its state machine.
+        self.grid.rebuild(reach, team.iter().map(|(_, p)| *p));
+        self.last_view.clear();
         for (i, v) in self.vehicles.iter_mut().enumerate() {
-            let field = own_fresh
+            let Some((_, id, p)) = own_fresh.iter().find(|(k, _, _)| *k == i).copied() else {
+                self.last_view.push((false, 0));
+                v.handle_tick(now, None);
+                continue;
+            };
+            let me = team
+                .binary_search_by_key(&(id as u32), |(j, _)| *j)
+                .ok()
+                .map(|k| k as u32);
+            self.grid.neighbours(&p, reach, me, &mut self.near_idx);
+            self.near.clear();
+            self.near
+                .extend(self.near_idx.iter().map(|&k| team[k as usize]));
+            // What it sees, for the status line.
+            let in_reach = self
+                .near
                 .iter()
-                .find(|(k, _, _)| *k == i)
-                .filter(|_| v.wants_field())
-                .map(|(_, id, p)| {
-                    let input = crate::field::AgentInput {
-                        id: *id as u32,
-                        pos: *p,
-                        centre: c,
-                        centre_velocity: c_dot,
-                        others: &team,
-                        obstacles: &obstacles,
-                    };
-                    agent_command_with(&params, &input, &mut self.scratch).v
-                });
+                .filter(|(_, q)| (p - q).norm() < reach)
+                .count()
+                + obstacles
+                    .iter()
+                    .filter(|o| (p - o.pos).norm() < o.radius)
+                    .count();
+            self.last_view.push((
+                f.shape.in_band(f.shape.weighted_distance(&(p - c))),
+                in_reach,
+            ));
+            let field = v.wants_field().then(|| {
+                let input = crate::field::AgentInput {
+                    id: id as u32,
+                    pos: p,
+                    centre: c,
+                    centre_velocity: c_dot,
+                    others: &self.near,
+                    obstacles: &obstacles,
+                };
+                agent_command_with(&params, &input, &mut self.scratch).v
+            });
             v.handle_tick(now, field);
         }
 
