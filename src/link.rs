@@ -556,43 +556,7 @@ pub async fn run(
                 shutting_down = Some(Instant::now());
                 flush(&mut daemon, &mut links, &mut buf);
             }
-            Some(msg) = rx.recv() => {
-                let now = start.elapsed();
-                match msg {
-                    Inbound::Vehicle { idx, from, bytes, at } => {
-                        if let (Some(Link { tx: Tx::Udp { remote, learn, .. }, .. }), Some(from)) = (links.get_mut(idx), from) {
-                            if remote.is_none() || *learn {
-                                *remote = Some(from);
-                            }
-                        }
-                        let mut msgs = Vec::new();
-                        let tlog = links.get_mut(idx).and_then(|l| l.tlog.as_mut());
-                        let stamp = unix_micros();
-                        let bad = match tlog {
-                            Some(t) => decode_datagram_raw(&bytes, |h, m, raw| {
-                                let _ = t.write_frame(stamp, raw);
-                                msgs.push((h, m));
-                            }),
-                            None => decode_datagram(&bytes, |h, m| msgs.push((h, m))),
-                        };
-                        report.bad_frames += bad;
-                        for (h, m) in msgs {
-                            if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
-                                last_pos_at[idx] = Some(at);
-                            }
-                            daemon.handle_vehicle_message(now, idx, &h, &m);
-                        }
-                    }
-                    Inbound::Peer { bytes } => {
-                        daemon.handle_peer_datagram(now, unix_now(), &bytes);
-                    }
-                }
-            }
-            Some(req) = ctl_rx.recv() => {
-                let now = start.elapsed();
-                let answer = control(&mut daemon, now, &req.line);
-                let _ = req.reply.send(answer);
-            }
+            // The timer first: ticks stay on time however busy the links are.
             _ = timer.tick() => {
                 let tick_start = Instant::now();
                 // Lateness against the fixed schedule start + k * period
@@ -689,6 +653,43 @@ pub async fn run(
                         break;
                     }
                 }
+            }
+            Some(msg) = rx.recv() => {
+                let now = start.elapsed();
+                match msg {
+                    Inbound::Vehicle { idx, from, bytes, at } => {
+                        if let (Some(Link { tx: Tx::Udp { remote, learn, .. }, .. }), Some(from)) = (links.get_mut(idx), from) {
+                            if remote.is_none() || *learn {
+                                *remote = Some(from);
+                            }
+                        }
+                        let mut msgs = Vec::new();
+                        let tlog = links.get_mut(idx).and_then(|l| l.tlog.as_mut());
+                        let stamp = unix_micros();
+                        let bad = match tlog {
+                            Some(t) => decode_datagram_raw(&bytes, |h, m, raw| {
+                                let _ = t.write_frame(stamp, raw);
+                                msgs.push((h, m));
+                            }),
+                            None => decode_datagram(&bytes, |h, m| msgs.push((h, m))),
+                        };
+                        report.bad_frames += bad;
+                        for (h, m) in msgs {
+                            if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
+                                last_pos_at[idx] = Some(at);
+                            }
+                            daemon.handle_vehicle_message(now, idx, &h, &m);
+                        }
+                    }
+                    Inbound::Peer { bytes } => {
+                        daemon.handle_peer_datagram(now, unix_now(), &bytes);
+                    }
+                }
+            }
+            Some(req) = ctl_rx.recv() => {
+                let now = start.elapsed();
+                let answer = control(&mut daemon, now, &req.line);
+                let _ = req.reply.send(answer);
             }
         }
     }
