@@ -126,6 +126,46 @@ pub fn describe(config: &Config) -> String {
             );
         }
     }
+    if let Some(sf) = &config.safety {
+        let l = &sf.limits;
+        let _ = writeln!(
+            out,
+            "safety: v_max_h {} m/s, v_max_up {} m/s, v_max_down {} m/s, a_max {} m/s^2, min_alt {}, battery_min {}, breach action {}",
+            l.v_max_h,
+            l.v_max_up,
+            l.v_max_down,
+            l.a_max,
+            l.min_alt.map(|m| format!("{m} m")).unwrap_or_else(|| "none".into()),
+            sf.battery_min.map(|b| format!("{b} %")).unwrap_or_else(|| "none".into()),
+            sf.breach_action.name()
+        );
+    }
+    if let Some(fence) = &config.fence {
+        let m = fence.margins();
+        let shape = match fence.polygon() {
+            Some(p) => format!("polygon of {} corners", p.len()),
+            None => "cylinder".to_string(),
+        };
+        let _ = writeln!(
+            out,
+            "fence: {shape}, floor alt {} m, ceiling alt {} m, soft margin {} m, hard margin {} m, return speed {} m/s",
+            fence.floor_alt(),
+            fence.ceiling_alt(),
+            m.soft,
+            m.hard,
+            m.return_speed
+        );
+    }
+    if let Some(flight) = &config.flight {
+        for v in &flight.vehicles {
+            if let Some(w) = v.breach_action.warning() {
+                let _ = writeln!(out, "warning: {}: {w}", v.name);
+            }
+        }
+    }
+    for w in fence_warnings(config) {
+        let _ = writeln!(out, "warning: {w}");
+    }
     if let Some(sim) = &config.simulate {
         let _ = writeln!(
             out,
@@ -139,6 +179,46 @@ pub fn describe(config: &Config) -> String {
                 .unwrap_or_default(),
             sim.events.len()
         );
+    }
+    out
+}
+
+/// Points of the band's outer surface around each centre (the static one
+/// or every waypoint) that leave the fence horizontally: one warning per
+/// centre, with the largest distance outside. (A band below the floor is
+/// refused when the configuration is loaded.)
+pub fn fence_warnings(config: &Config) -> Vec<String> {
+    let Some(fence) = &config.fence else {
+        return Vec::new();
+    };
+    let s = &config.formation.shape;
+    let [a, b, _] = s.semi_axes();
+    let scale = s.r_out() / s.r_star;
+    let (a, b) = (a * scale, b * scale);
+    let centres: Vec<(String, crate::field::Vec3)> = match &config.centre.motion {
+        CentreMotion::Static(c) => vec![("the centre".into(), *c)],
+        CentreMotion::Waypoints { points, .. } => points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (format!("waypoint {i}"), *p))
+            .collect(),
+        CentreMotion::Follow { .. } => Vec::new(),
+    };
+    let mut out = Vec::new();
+    for (what, c) in centres {
+        let worst = (0..360)
+            .filter_map(|k| {
+                let t = (k as f64).to_radians();
+                fence.horizontal(c.x + a * t.cos(), c.y + b * t.sin())
+            })
+            .map(|bd| -bd.distance)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if worst > 0.0 {
+            out.push(format!(
+                "the band around {what} (n {:.1}, e {:.1}) reaches {worst:.2} m beyond the fence: vehicles there will be held at the fence, not in the band",
+                c.x, c.y
+            ));
+        }
     }
     out
 }

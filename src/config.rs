@@ -16,6 +16,11 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::field::{Axis, Dispersion, Shape, Vec3};
+use crate::safety::{
+    BreachAction, Fence, FenceError, FenceShape, Limits, Margins, DEFAULT_A_MAX, DEFAULT_DT_MAX,
+    DEFAULT_HARD_MARGIN, DEFAULT_RETURN_SPEED, DEFAULT_SOFT_MARGIN, DEFAULT_V_MAX_DOWN,
+    DEFAULT_V_MAX_H, DEFAULT_V_MAX_UP,
+};
 
 /// Default `gain`, m/s per unit of field (the thesis' 1).
 pub const DEFAULT_GAIN: f64 = 1.0;
@@ -433,6 +438,49 @@ struct RawVehicle {
     connection: String,
     local_port: Option<i64>,
     offset: Option<Position>,
+    breach_action: Option<String>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSafety {
+    v_max_h: Option<f64>,
+    v_max_up: Option<f64>,
+    v_max_down: Option<f64>,
+    a_max: Option<f64>,
+    dt_max: Option<f64>,
+    min_alt: Option<f64>,
+    battery_min: Option<i64>,
+    breach_action: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNorthEast {
+    n: f64,
+    e: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLatLon {
+    lat: f64,
+    lon: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFence {
+    kind: String,
+    points: Option<Vec<RawNorthEast>>,
+    points_geo: Option<Vec<RawLatLon>>,
+    centre: Option<RawNorthEast>,
+    radius: Option<f64>,
+    floor_alt: Option<f64>,
+    ceiling_alt: Option<f64>,
+    soft_margin: Option<f64>,
+    hard_margin: Option<f64>,
+    return_speed: Option<f64>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -461,6 +509,8 @@ struct RawConfig {
     #[serde(default)]
     vehicle: Vec<RawVehicle>,
     peers: Option<RawPeers>,
+    safety: Option<RawSafety>,
+    fence: Option<RawFence>,
 }
 
 /// Default control rate, Hz (SPEC 3: PX4 needs more than 2 Hz).
@@ -507,6 +557,21 @@ pub struct VehicleEntry {
     /// Fixed offset of the estimator origin in the fleet frame (NED), or
     /// `None` to take it from `GPS_GLOBAL_ORIGIN`.
     pub offset: Option<Vec3>,
+    /// What the daemon commands when this vehicle is beyond the fence's
+    /// hard margin (`[[vehicle]] breach_action`, else `safety.breach_action`).
+    pub breach_action: BreachAction,
+}
+
+/// The `[safety]` block (SPEC 7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafetySettings {
+    /// Speed caps (m/s), acceleration limit (m/s²), `dt_max` (s) and the
+    /// minimum altitude (metres up-positive above the fleet origin).
+    pub limits: Limits,
+    /// Battery minimum before an auto engage, percent.
+    pub battery_min: Option<u8>,
+    /// The fleet's breach action (hold or land; never rtl).
+    pub breach_action: BreachAction,
 }
 
 /// The `[daemon]` block.
@@ -598,6 +663,11 @@ pub struct Config {
     pub simulate: Option<SimulateConfig>,
     /// The flying part (`[daemon]`, `[[vehicle]]`, `[peers]`), if any.
     pub flight: Option<Flight>,
+    /// The `[safety]` block, if given (without it the daemon derives its
+    /// limits from `formation.v_max`).
+    pub safety: Option<SafetySettings>,
+    /// The `[fence]`, if given (fleet frame).
+    pub fence: Option<Fence>,
 }
 
 impl Config {
@@ -626,7 +696,17 @@ impl Config {
         if let (Some(f), Some(Some(sim))) = (formation.as_ref(), simulate.as_ref()) {
             v.team_checks(f, sim);
         }
-        let flight = v.flight(&raw, formation.as_ref());
+        let safety = raw.safety.as_ref().map(|s| v.safety(s));
+        let fence = raw
+            .fence
+            .as_ref()
+            .and_then(|f| v.fence(f, raw.fleet_origin));
+        let flight = v.flight(&raw, formation.as_ref(), safety.as_ref());
+        if let (Some(f), Some(c), Some(fence)) =
+            (formation.as_ref(), centre.as_ref(), fence.as_ref())
+        {
+            v.band_above_floor(f, &c.motion, fence);
+        }
         if !v.problems.is_empty() {
             return Err(ConfigError::Invalid {
                 file: source.to_path_buf(),
@@ -641,6 +721,8 @@ impl Config {
                 centre,
                 simulate: simulate.flatten(),
                 flight,
+                safety,
+                fence,
             }),
             _ => Err(ConfigError::Invalid {
                 file: source.to_path_buf(),
@@ -1027,7 +1109,237 @@ impl Validator {
         x
     }
 
-    fn flight(&mut self, raw: &RawConfig, formation: Option<&Formation>) -> Option<Flight> {
+    fn safety(&mut self, raw: &RawSafety) -> SafetySettings {
+        let limits = Limits {
+            v_max_h: raw.v_max_h.unwrap_or(DEFAULT_V_MAX_H),
+            v_max_up: raw.v_max_up.unwrap_or(DEFAULT_V_MAX_UP),
+            v_max_down: raw.v_max_down.unwrap_or(DEFAULT_V_MAX_DOWN),
+            a_max: raw.a_max.unwrap_or(DEFAULT_A_MAX),
+            min_alt: raw.min_alt,
+            dt_max: raw.dt_max.unwrap_or(DEFAULT_DT_MAX),
+        };
+        for e in limits.validate() {
+            self.bad(&format!("safety.{}", e.name), e.value, e.reason);
+        }
+        let battery_min = raw.battery_min.and_then(|b| {
+            if (0..=100).contains(&b) {
+                Some(b as u8)
+            } else {
+                self.bad("safety.battery_min", b, "must be a percentage, 0..100");
+                None
+            }
+        });
+        let breach_action = match raw.breach_action.as_deref() {
+            None => BreachAction::default(),
+            Some(word) => match BreachAction::from_name(word) {
+                Some(BreachAction::Rtl) => {
+                    self.bad(
+                        "safety.breach_action",
+                        format!("{word:?}"),
+                        "rtl is allowed per vehicle only ([[vehicle]] breach_action = \"rtl\"): \
+                         every vehicle returning to its own home at once flies through the formation",
+                    );
+                    BreachAction::default()
+                }
+                Some(a) => a,
+                None => {
+                    self.bad(
+                        "safety.breach_action",
+                        format!("{word:?}"),
+                        "must be \"hold\" or \"land\"",
+                    );
+                    BreachAction::default()
+                }
+            },
+        };
+        SafetySettings {
+            limits,
+            battery_min,
+            breach_action,
+        }
+    }
+
+    /// The `[fence]`, projected and validated; `None` after a problem.
+    fn fence(&mut self, raw: &RawFence, origin: Option<RawOrigin>) -> Option<Fence> {
+        let before = self.problems.len();
+        let margins = Margins {
+            soft: raw.soft_margin.unwrap_or(DEFAULT_SOFT_MARGIN),
+            hard: raw.hard_margin.unwrap_or(DEFAULT_HARD_MARGIN),
+            return_speed: raw.return_speed.unwrap_or(DEFAULT_RETURN_SPEED),
+        };
+        let (points_key, shape) = match raw.kind.as_str() {
+            "polygon" => {
+                if raw.centre.is_some() || raw.radius.is_some() {
+                    self.bad(
+                        "fence.centre",
+                        "(given)",
+                        "centre and radius belong to kind = \"cylinder\"",
+                    );
+                }
+                match (&raw.points, &raw.points_geo) {
+                    (Some(p), None) => (
+                        "fence.points",
+                        Some(FenceShape::Polygon(p.iter().map(|q| (q.n, q.e)).collect())),
+                    ),
+                    (None, Some(g)) => match origin {
+                        None => {
+                            self.bad(
+                                "fence.points_geo",
+                                "(given)",
+                                "latitude/longitude corners need a [fleet_origin] to project around",
+                            );
+                            ("fence.points_geo", None)
+                        }
+                        Some(o) => {
+                            let corners: Vec<(f64, f64)> =
+                                g.iter().map(|q| (q.lat, q.lon)).collect();
+                            let shape = crate::frame::GeoPoint::new(o.lat, o.lon, o.alt)
+                                .map_err(|source| FenceError::Geo { index: 0, source })
+                                .and_then(|origin| {
+                                    FenceShape::polygon_from_geo(&origin, &corners, |a, b| {
+                                        crate::frame::Projection::Px4.project(a, b)
+                                    })
+                                });
+                            match shape {
+                                Ok(s) => ("fence.points_geo", Some(s)),
+                                Err(e) => {
+                                    self.bad("fence.points_geo", "(corners)", e.to_string());
+                                    ("fence.points_geo", None)
+                                }
+                            }
+                        }
+                    },
+                    (Some(_), Some(_)) => {
+                        self.bad(
+                            "fence.points",
+                            "(given with points_geo)",
+                            "give points or points_geo, not both",
+                        );
+                        ("fence.points", None)
+                    }
+                    (None, None) => {
+                        self.bad(
+                            "fence.points",
+                            "(missing)",
+                            "a polygon fence needs points = [{ n, e }, ..] or points_geo = [{ lat, lon }, ..]",
+                        );
+                        ("fence.points", None)
+                    }
+                }
+            }
+            "cylinder" => {
+                if raw.points.is_some() || raw.points_geo.is_some() {
+                    self.bad(
+                        "fence.points",
+                        "(given)",
+                        "points belong to kind = \"polygon\"",
+                    );
+                }
+                let centre = raw.centre.unwrap_or(RawNorthEast { n: 0.0, e: 0.0 });
+                match raw.radius {
+                    None => {
+                        self.bad(
+                            "fence.radius",
+                            "(missing)",
+                            "a cylinder fence needs a radius, metres",
+                        );
+                        ("fence.radius", None)
+                    }
+                    Some(radius) => (
+                        "fence.centre",
+                        Some(FenceShape::Cylinder {
+                            n: centre.n,
+                            e: centre.e,
+                            radius,
+                        }),
+                    ),
+                }
+            }
+            other => {
+                self.bad(
+                    "fence.kind",
+                    format!("{other:?}"),
+                    "must be \"polygon\" or \"cylinder\"",
+                );
+                ("fence.kind", None)
+            }
+        };
+        let shape = shape?;
+        if self.problems.len() > before {
+            return None;
+        }
+        let floor = raw.floor_alt.unwrap_or(f64::NEG_INFINITY);
+        let ceiling = raw.ceiling_alt.unwrap_or(f64::INFINITY);
+        match Fence::new(shape, floor, ceiling, margins) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                let (key, value) = match &e {
+                    FenceError::NonFinite { what, value } => {
+                        let key = match what.as_str() {
+                            "floor_alt" => "fence.floor_alt",
+                            "ceiling_alt" => "fence.ceiling_alt",
+                            w if w.starts_with("cylinder centre") => "fence.centre",
+                            _ => points_key,
+                        };
+                        (key.to_string(), value.to_string())
+                    }
+                    FenceError::BadRadius(r) => ("fence.radius".into(), r.to_string()),
+                    FenceError::FloorAboveCeiling { ceiling, .. } => {
+                        ("fence.ceiling_alt".into(), ceiling.to_string())
+                    }
+                    FenceError::BadMargin { what, value, .. } => {
+                        (format!("fence.{what}"), value.to_string())
+                    }
+                    FenceError::TooFewPoints(_)
+                    | FenceError::DuplicatePoint(..)
+                    | FenceError::NoArea(_)
+                    | FenceError::SelfIntersecting(..)
+                    | FenceError::Geo { .. } => (points_key.to_string(), "(corners)".into()),
+                };
+                self.bad(&key, value, e.to_string());
+                None
+            }
+        }
+    }
+
+    /// The band's lowest point (the outer surface, `alt_c - r_out / lambda`)
+    /// must stay above the fence floor, for the static centre or every
+    /// waypoint.
+    fn band_above_floor(&mut self, f: &Formation, motion: &CentreMotion, fence: &Fence) {
+        let floor = fence.floor_alt();
+        if !floor.is_finite() {
+            return;
+        }
+        let drop = f.shape.r_out() / f.shape.lambda;
+        let centres: Vec<(String, Vec3)> = match motion {
+            CentreMotion::Static(c) => vec![("centre.position".into(), *c)],
+            CentreMotion::Waypoints { points, .. } => points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (format!("centre.waypoints[{i}]"), *p))
+                .collect(),
+            CentreMotion::Follow { .. } => Vec::new(),
+        };
+        for (key, c) in centres {
+            let lowest = -c.z - drop;
+            if lowest < floor {
+                self.bad(
+                    &key,
+                    format!("alt {}", -c.z),
+                    format!(
+                        "the band's lowest point is at alt {lowest:.2} m (centre alt minus (r_star + dr_out) / lambda = {drop:.2} m), below fence.floor_alt = {floor} m"
+                    ),
+                );
+            }
+        }
+    }
+
+    fn flight(
+        &mut self,
+        raw: &RawConfig,
+        formation: Option<&Formation>,
+        safety: Option<&SafetySettings>,
+    ) -> Option<Flight> {
         if raw.daemon.is_none() && raw.vehicle.is_empty() && raw.peers.is_none() {
             return None;
         }
@@ -1140,12 +1452,24 @@ impl Validator {
                     "give the vehicle's offset { n, e, alt }, or a [fleet_origin] to take it from GPS_GLOBAL_ORIGIN",
                 );
             }
+            let breach_action = match rv.breach_action.as_deref() {
+                None => safety.map(|s| s.breach_action).unwrap_or_default(),
+                Some(word) => BreachAction::from_name(word).unwrap_or_else(|| {
+                    self.bad(
+                        &format!("{key}.breach_action"),
+                        format!("{word:?}"),
+                        "must be \"hold\", \"land\" or \"rtl\"",
+                    );
+                    BreachAction::default()
+                }),
+            };
             if let Some(connection) = connection {
                 vehicles.push(VehicleEntry {
                     name: rv.name.clone().unwrap_or_else(|| format!("v{}", rv.sysid)),
                     sysid: rv.sysid.clamp(1, 255) as u8,
                     connection,
                     offset,
+                    breach_action,
                 });
             }
         }

@@ -24,6 +24,7 @@ use crate::field::{agent_command_with, Dispersion, FieldParams, Obstacle, Vec3};
 use crate::frame::{GeoPoint, Projection};
 use crate::peers::{PeerParams, PeerTable};
 use crate::peerwire::{self, PeerPolicy, ReplayGuard, Signer, WireStats};
+use crate::safety::{close_pairs, Fence, Limits, SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX};
 use crate::vehicle::{Operator, Vehicle, VehicleStatus};
 
 /// Everything the core needs, validated.
@@ -43,6 +44,36 @@ pub struct CoreConfig {
     pub fleet_origin: GeoPoint,
     /// Share own positions with other daemons.
     pub share: bool,
+    /// The safety layer after the field (SPEC 7).
+    pub safety: CoreSafety,
+}
+
+/// The safety layer's settings for the whole daemon.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoreSafety {
+    /// Speed caps, acceleration limit and minimum altitude.
+    pub limits: Limits,
+    /// The geofence, if any (fleet frame).
+    pub fence: Option<Fence>,
+}
+
+impl CoreSafety {
+    /// The limits used when no `[safety]` is configured: every speed cap at
+    /// the formation's `v_max` (so the field's own cap decides, as before),
+    /// the default acceleration limit, no minimum altitude, no fence.
+    pub fn for_formation(formation: &Formation) -> CoreSafety {
+        CoreSafety {
+            limits: Limits {
+                v_max_h: formation.v_max,
+                v_max_up: formation.v_max,
+                v_max_down: formation.v_max,
+                a_max: DEFAULT_A_MAX,
+                min_alt: None,
+                dt_max: DEFAULT_DT_MAX,
+            },
+            fence: None,
+        }
+    }
 }
 
 /// Counters of the whole daemon.
@@ -56,6 +87,8 @@ pub struct CoreStats {
     pub min_pair: Option<f64>,
     /// Peer datagrams queued.
     pub peer_sent: u64,
+    /// Fence breaches that got the breach action.
+    pub breaches: u64,
 }
 
 /// The daemon's core.
@@ -82,6 +115,12 @@ pub struct Daemon {
     scratch: Vec<(u32, crate::field::AvoidTerm)>,
     /// Per own vehicle at the last tick: in the band, neighbours in reach.
     last_view: Vec<(bool, usize)>,
+    /// One safety filter per own vehicle.
+    filters: Vec<SafetyFilter>,
+    /// Per own vehicle: the breach action was commanded and the vehicle has
+    /// not been back within the hard margin since (edge trigger).
+    breached: Vec<bool>,
+    last_tick: Option<Duration>,
 }
 
 impl Daemon {
@@ -106,7 +145,15 @@ impl Daemon {
             } => Some(WaypointPath::new(points.clone(), *speed, *looped)),
             _ => None,
         };
+        let filters = vehicles
+            .iter()
+            .map(|_| SafetyFilter::new(cfg.safety.fence.clone(), cfg.safety.limits))
+            .collect();
+        let breached = vec![false; vehicles.len()];
         Ok(Daemon {
+            filters,
+            breached,
+            last_tick: None,
             cfg,
             vehicles,
             peers,
@@ -350,19 +397,19 @@ impl Daemon {
         let (c, c_dot) = self.centre(now, now_unix);
 
         // Separation monitor and the formed test over the team.
-        let mut close = 0;
+        let pairs = close_pairs(&team, f.dr_avoid);
+        for p in &pairs {
+            warn!(
+                "separation: systems {} and {} are {:.2} m apart (dr_avoid {} m)",
+                p.a, p.b, p.distance, f.dr_avoid
+            );
+        }
+        let close = pairs.len() as u64;
         let mut min_pair: Option<f64> = None;
-        for (k, (ia, a)) in team.iter().enumerate() {
-            for (ib, b) in &team[k + 1..] {
+        for (k, (_, a)) in team.iter().enumerate() {
+            for (_, b) in &team[k + 1..] {
                 let d = (a - b).norm();
                 min_pair = Some(min_pair.map_or(d, |m: f64| m.min(d)));
-                if d < f.dr_avoid {
-                    close += 1;
-                    warn!(
-                        "separation: systems {ia} and {ib} are {d:.2} m apart (dr_avoid {} m)",
-                        f.dr_avoid
-                    );
-                }
             }
         }
         // Every own vehicle that is up and not released must be engaged: one
@@ -410,7 +457,15 @@ impl Daemon {
             })
             .collect();
 
-        // The field for each own vehicle, then its state machine.
+        // Time since the last tick for the slew limit (the filter guards
+        // zero, negative and huge values too).
+        let dt = self
+            .last_tick
+            .map_or(0.0, |t| now.saturating_sub(t).as_secs_f64());
+        self.last_tick = Some(now);
+
+        // The field for each own vehicle, the safety layer, then its state
+        // machine.
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let field = own_fresh
                 .iter()
@@ -425,9 +480,48 @@ impl Daemon {
                         others: &team,
                         obstacles: &obstacles,
                     };
-                    agent_command_with(&params, &input, &mut self.scratch).v
+                    (*p, agent_command_with(&params, &input, &mut self.scratch).v)
                 });
-            v.handle_tick(now, field);
+            let Some(filter) = self.filters.get_mut(i) else {
+                continue;
+            };
+            let safe = match field {
+                Some((p, v_field)) => {
+                    // A vehicle not under our setpoints slews from its own
+                    // velocity when it comes back.
+                    if !v.engaged() {
+                        filter.reset();
+                    }
+                    let vel = v.velocity().unwrap_or_default();
+                    let out = filter.apply(dt, p, vel, v_field);
+                    if out.breach() {
+                        if v.engaged() && !self.breached[i] {
+                            self.breached[i] = true;
+                            self.stats.breaches += 1;
+                            let by = match out.fence {
+                                crate::safety::FenceState::Breach { by } => by,
+                                _ => f64::NAN,
+                            };
+                            let action = v.safety().breach_action;
+                            warn!(
+                                vehicle = %v.config().name,
+                                "fence breach: {by:.2} m outside the fence (hard margin {:.2} m): commanding {}; it stays there until an operator resume",
+                                filter.fence().map_or(f64::NAN, |f| f.margins().hard),
+                                action.name()
+                            );
+                            v.command_breach(now, action);
+                        }
+                    } else {
+                        self.breached[i] = false;
+                    }
+                    Some(out.v)
+                }
+                None => {
+                    filter.reset();
+                    None
+                }
+            };
+            v.handle_tick(now, safe);
         }
 
         // Tell the peers.

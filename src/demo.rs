@@ -188,6 +188,7 @@ pub fn demo_config(
                 local_port: send_base + i as u16,
             },
             offset: None,
+            breach_action: crate::safety::BreachAction::default(),
         })
         .collect();
     Ok(config)

@@ -24,7 +24,7 @@ use crate::daemon::{CoreConfig, Daemon};
 use crate::frame::{FrameSource, GeoPoint};
 use crate::peers::PeerParams;
 use crate::peerwire::{self, PeerPolicy, Signer};
-use crate::vehicle::{Engage, Operator, Vehicle, VehicleConfig};
+use crate::vehicle::{Engage, Operator, Vehicle, VehicleConfig, VehicleSafety};
 
 /// A tick that starts more than this fraction of the period after it was
 /// due counts as late (5 ms at 20 Hz).
@@ -270,6 +270,20 @@ pub fn vehicle_configs(flight: &Flight, dry_run: bool) -> Vec<VehicleConfig> {
         .collect()
 }
 
+/// Each vehicle's safety settings from the file (`[safety]` battery
+/// minimum, the vehicle's breach action, the formation's `v_max`).
+pub fn vehicle_safety(config: &Config, flight: &Flight) -> Vec<VehicleSafety> {
+    flight
+        .vehicles
+        .iter()
+        .map(|v| VehicleSafety {
+            battery_min: config.safety.and_then(|s| s.battery_min),
+            breach_action: v.breach_action,
+            v_max: config.formation.v_max,
+        })
+        .collect()
+}
+
 /// The core configuration from the file.
 pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkError> {
     let f = &config.formation;
@@ -306,6 +320,13 @@ pub fn core_config(config: &Config, flight: &Flight) -> Result<CoreConfig, LinkE
             alt_m: 0.0,
         }),
         share: flight.peers.is_some(),
+        safety: crate::daemon::CoreSafety {
+            limits: config
+                .safety
+                .map(|s| s.limits)
+                .unwrap_or_else(|| crate::daemon::CoreSafety::for_formation(f).limits),
+            fence: config.fence.clone(),
+        },
     })
 }
 
@@ -358,7 +379,13 @@ pub async fn run(
     let core = core_config(config, flight)?;
     let vehicles: Vec<Vehicle> = vehicle_configs(flight, opts.dry_run)
         .into_iter()
-        .map(Vehicle::new)
+        .zip(vehicle_safety(config, flight))
+        .map(|(c, s)| {
+            if let Some(w) = s.breach_action.warning() {
+                warn!(vehicle = %c.name, "{w}");
+            }
+            Vehicle::with_safety(c, s)
+        })
         .collect();
     let (policy, signer) = match flight.peers.as_ref().and_then(|p| p.key_file.as_ref()) {
         Some(path) => {
@@ -624,7 +651,7 @@ pub async fn run(
                         let rate = (s.counters.setpoints - last_setpoints[i]) as f64 / span;
                         last_setpoints[i] = s.counters.setpoints;
                         info!(
-                            "status {}: link {:?}, mode {}, {}, phase {:?}{}, {}, {} neighbours, setpoints {:.1} Hz, battery {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}",
+                            "status {}: link {:?}, mode {}, {}, phase {:?}{}, {}, {} neighbours, setpoints {:.1} Hz, battery {}, stale ticks {}, ignored {}, rejected positions {}, refusals {}, fence breaches {}",
                             s.name, s.link, s.mode,
                             if s.armed { "armed" } else { "disarmed" },
                             s.phase,
@@ -635,6 +662,7 @@ pub async fn run(
                             s.battery.map(|b| format!("{b}%")).unwrap_or_else(|| "-".into()),
                             s.counters.stale_ticks, s.counters.ignored,
                             s.counters.rejected_positions, s.counters.refusals,
+                            s.counters.breaches,
                         );
                     }
                     let w = daemon.wire_stats();

@@ -24,6 +24,10 @@ use tracing::{error, info, warn};
 
 use crate::field::Vec3;
 use crate::frame::{FrameSource, GeoPoint, OriginUpdate, Projection, VehicleFrame};
+use crate::safety::{
+    assess_failsafe, health_check, px4_int_param, BreachAction, FailsafeParams, FailsafeReport,
+    HealthInputs, HealthProblem,
+};
 
 /// Our component id: `MAV_COMP_ID_ONBOARD_COMPUTER`.
 pub const COMPANION_COMPONENT_ID: u8 = 191;
@@ -46,6 +50,9 @@ const GPS_GLOBAL_ORIGIN_ID: f32 = 49.0;
 const LOCAL_POSITION_NED_ID: f32 = 32.0;
 const SYS_STATUS_ID: f32 = 1.0;
 const EXTENDED_SYS_STATE_ID: f32 = 245.0;
+/// Tries of the start-up failsafe parameter reads (one per
+/// [`REQUEST_REPEAT`]) before they count as unanswered.
+pub const MAX_PARAM_REQUESTS: u32 = 5;
 
 /// Which autopilot flies the vehicle, learned from its heartbeat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -203,6 +210,28 @@ pub struct VehicleConfig {
     pub dry_run: bool,
 }
 
+/// The safety settings of one vehicle (SPEC 7).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleSafety {
+    /// Battery minimum for an auto engage, percent (`None`: not checked).
+    pub battery_min: Option<u8>,
+    /// What the daemon commands when the vehicle breaches the fence.
+    pub breach_action: BreachAction,
+    /// The fastest setpoint the vehicle may be flying on, m/s (for the
+    /// failsafe assessment: how far it flies on after the daemon dies).
+    pub v_max: f64,
+}
+
+impl Default for VehicleSafety {
+    fn default() -> Self {
+        VehicleSafety {
+            battery_min: None,
+            breach_action: BreachAction::default(),
+            v_max: 0.0,
+        }
+    }
+}
+
 /// Where the vehicle's link stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkPhase {
@@ -253,6 +282,8 @@ pub enum Phase {
     Holding,
     /// The daemon commanded land.
     Landing,
+    /// The daemon commanded return to launch (a breach action).
+    Returning,
     /// The auto sequence gave up; the reason is kept.
     Failed(String),
 }
@@ -301,6 +332,8 @@ pub struct VehicleCounters {
     pub refusals: u64,
     /// Times the link was lost.
     pub link_losses: u64,
+    /// Fence breaches that got the breach action.
+    pub breaches: u64,
 }
 
 /// A snapshot for the status line and `formationd ctl status`.
@@ -356,6 +389,14 @@ pub struct Vehicle {
     counters: VehicleCounters,
     shutting_down: bool,
     last_setpoint: Option<Vec3>,
+    safety: VehicleSafety,
+    /// The health gate's last reasons, logged when they change.
+    last_health: Option<Vec<HealthProblem>>,
+    /// Failsafe parameters read so far (name, raw PARAM_VALUE value).
+    params: Vec<(String, f32)>,
+    param_sent: Option<Duration>,
+    param_requests: u32,
+    failsafe: Option<FailsafeReport>,
 }
 
 fn header_ok(x: f32) -> bool {
@@ -363,8 +404,14 @@ fn header_ok(x: f32) -> bool {
 }
 
 impl Vehicle {
-    /// A vehicle that has heard nothing yet.
+    /// A vehicle that has heard nothing yet, with default safety settings
+    /// (no battery minimum, breach action hold).
     pub fn new(cfg: VehicleConfig) -> Vehicle {
+        Vehicle::with_safety(cfg, VehicleSafety::default())
+    }
+
+    /// A vehicle with these safety settings.
+    pub fn with_safety(cfg: VehicleConfig, safety: VehicleSafety) -> Vehicle {
         Vehicle {
             cfg,
             autopilot: None,
@@ -389,6 +436,40 @@ impl Vehicle {
             counters: VehicleCounters::default(),
             shutting_down: false,
             last_setpoint: None,
+            safety,
+            last_health: None,
+            params: Vec::new(),
+            param_sent: None,
+            param_requests: 0,
+            failsafe: None,
+        }
+    }
+
+    /// Why the health gate last kept the vehicle on the ground (empty once
+    /// it passed; `None` before the gate ran).
+    pub fn health_problems(&self) -> Option<&[HealthProblem]> {
+        self.last_health.as_deref()
+    }
+
+    /// The safety settings.
+    pub fn safety(&self) -> &VehicleSafety {
+        &self.safety
+    }
+
+    /// What the autopilot does when the daemon dies, once its parameters
+    /// were read (or their reads gave up).
+    pub fn failsafe(&self) -> Option<&FailsafeReport> {
+        self.failsafe.as_ref()
+    }
+
+    /// Command the breach action (SPEC 7): hold, land or return to launch.
+    /// The vehicle then stays in that phase until an operator `resume`.
+    pub fn command_breach(&mut self, now: Duration, action: BreachAction) {
+        self.counters.breaches += 1;
+        match action {
+            BreachAction::Hold => self.command_mode(now, FlightMode::Hold, Phase::Holding),
+            BreachAction::Land => self.command_mode(now, FlightMode::Land, Phase::Landing),
+            BreachAction::Rtl => self.command_mode(now, FlightMode::Rtl, Phase::Returning),
         }
     }
 
@@ -620,6 +701,22 @@ impl Vehicle {
                 self.battery = (s.battery_remaining >= 0).then_some(s.battery_remaining);
             }
             MavMessage::EXTENDED_SYS_STATE(s) => self.landed = Some(s.landed_state),
+            MavMessage::PARAM_VALUE(p) => {
+                let name = p
+                    .param_id
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string();
+                if self.failsafe_param_names().contains(&name.as_str())
+                    && !self.params.iter().any(|(n, _)| *n == name)
+                {
+                    self.params.push((name, p.param_value));
+                    if self.params.len() == self.failsafe_param_names().len() {
+                        self.assess_failsafe();
+                    }
+                }
+            }
             MavMessage::STATUSTEXT(t) => {
                 let text = t
                     .text
@@ -629,6 +726,80 @@ impl Vehicle {
                 info!(vehicle = %self.cfg.name, "autopilot says: {text}");
             }
             _ => {}
+        }
+    }
+
+    fn failsafe_param_names(&self) -> &'static [&'static str] {
+        match self.autopilot {
+            Some(Autopilot::Px4) => &["COM_OF_LOSS_T", "COM_OBL_RC_ACT"],
+            Some(Autopilot::ArduPilot) => &["GUID_TIMEOUT"],
+            None => &[],
+        }
+    }
+
+    fn param(&self, name: &str) -> Option<f32> {
+        self.params.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
+    }
+
+    /// Run the assessment on what was read and log it.
+    fn assess_failsafe(&mut self) {
+        let params = match self.autopilot {
+            Some(Autopilot::Px4) => FailsafeParams::Px4 {
+                com_of_loss_t: self.param("COM_OF_LOSS_T"),
+                com_obl_rc_act: self.param("COM_OBL_RC_ACT").map(px4_int_param),
+            },
+            Some(Autopilot::ArduPilot) => FailsafeParams::ArduPilot {
+                guid_timeout: self.param("GUID_TIMEOUT"),
+            },
+            None => return,
+        };
+        let report = assess_failsafe(&params, self.safety.v_max);
+        info!(
+            vehicle = %self.cfg.name,
+            "if the daemon dies: after {} the autopilot {}",
+            report
+                .after_s
+                .map(|t| format!("{t:.1} s"))
+                .unwrap_or_else(|| "an unknown time".into()),
+            report.action
+        );
+        for w in &report.warnings {
+            warn!(vehicle = %self.cfg.name, "failsafe: {w}");
+        }
+        self.failsafe = Some(report);
+    }
+
+    /// Ask for the failsafe parameters by name until answered (bounded).
+    fn request_params(&mut self, now: Duration) {
+        if self.failsafe.is_some() {
+            return;
+        }
+        let due = self
+            .param_sent
+            .is_none_or(|t| now.saturating_sub(t) >= REQUEST_REPEAT);
+        if !due {
+            return;
+        }
+        if self.param_requests >= MAX_PARAM_REQUESTS {
+            warn!(vehicle = %self.cfg.name, "failsafe parameters: no answer after {} requests", self.param_requests);
+            self.assess_failsafe();
+            return;
+        }
+        self.param_requests += 1;
+        self.param_sent = Some(now);
+        for name in self.failsafe_param_names() {
+            if self.param(name).is_some() {
+                continue;
+            }
+            let m = MavMessage::PARAM_REQUEST_READ(
+                mavlink::dialects::common::PARAM_REQUEST_READ_DATA {
+                    param_index: -1,
+                    target_system: self.cfg.sysid,
+                    target_component: self.autopilot_component,
+                    param_id: mavlink::types::CharArray::from(*name),
+                },
+            );
+            self.send(m);
         }
     }
 
@@ -702,6 +873,11 @@ impl Vehicle {
                 self.local = None;
                 self.interval_sent = None;
                 self.origin_sent = None;
+                if self.failsafe.is_none() {
+                    self.params.clear();
+                    self.param_requests = 0;
+                    self.param_sent = None;
+                }
                 self.request_streams(now);
                 MavLinkVerdict::Admit
             }
@@ -1029,6 +1205,7 @@ impl Vehicle {
             _ => return,
         }
         self.repeat_requests(now);
+        self.request_params(now);
         self.resend_pending(now);
 
         let fresh = self.fleet_position(now).is_some();
@@ -1053,7 +1230,7 @@ impl Vehicle {
 
         let zero = Vec3::zeros();
         let v = match &self.phase {
-            Phase::Failed(_) | Phase::Landing => None,
+            Phase::Failed(_) | Phase::Landing | Phase::Returning => None,
             Phase::Auto(AutoStep::Takeoff) => None,
             Phase::Auto(AutoStep::Climb(target)) => match self.autopilot {
                 Some(Autopilot::Px4) => {
@@ -1104,7 +1281,20 @@ impl Vehicle {
     fn auto_tick(&mut self, now: Duration, step: AutoStep, fresh: bool) {
         match step {
             AutoStep::WaitHealthy => {
-                if fresh && self.frame_ready() {
+                let health = health_check(&HealthInputs::from_vehicle(
+                    self,
+                    now,
+                    self.safety.battery_min,
+                ));
+                let problems = health.err().unwrap_or_default();
+                if self.last_health.as_ref() != Some(&problems) {
+                    if !problems.is_empty() {
+                        let words: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
+                        warn!(vehicle = %self.cfg.name, "not engaging, staying on the ground: {}", words.join("; "));
+                    }
+                    self.last_health = Some(problems.clone());
+                }
+                if fresh && self.frame_ready() && problems.is_empty() {
                     match self.autopilot {
                         Some(Autopilot::Px4) => self.start_step(now, AutoStep::Prestream(now)),
                         Some(Autopilot::ArduPilot) => self.start_step(now, AutoStep::SetOffboard),

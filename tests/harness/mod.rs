@@ -78,6 +78,7 @@ pub fn core(formation: Formation, centre: CentreMotion, feedforward: bool) -> Co
         peers: PeerParams::new(formation.dr_avoid),
         fleet_origin: reference(),
         share: false,
+        safety: formationd::daemon::CoreSafety::for_formation(&formation),
     }
 }
 
