@@ -11,8 +11,8 @@ use formationd::daemon::{CoreConfig, Daemon};
 use formationd::field::{Dispersion, Shape, Vec3};
 use formationd::frame::{FrameSource, GeoPoint};
 use formationd::peers::PeerParams;
-use formationd::peerwire::PeerPolicy;
-use formationd::vehicle::{Engage, Vehicle, VehicleConfig};
+use formationd::peerwire::{PeerPolicy, Signer};
+use formationd::vehicle::{Engage, Vehicle, VehicleConfig, VehicleSafety};
 use formationd_sitl::{MavMessage, Personality, SimVehicle};
 use mavlink::MavHeader;
 
@@ -132,10 +132,32 @@ impl Harness {
     }
 
     pub fn with(n: usize, personality: Personality, engage: Engage, core: CoreConfig) -> Harness {
+        Harness::with_safety(
+            n,
+            personality,
+            engage,
+            core,
+            VehicleSafety::default(),
+            PeerPolicy::default(),
+            None,
+        )
+    }
+
+    /// Like [`Harness::with`], every vehicle with these safety settings and
+    /// the daemon with this peer policy and signer.
+    pub fn with_safety(
+        n: usize,
+        personality: Personality,
+        engage: Engage,
+        core: CoreConfig,
+        safety: VehicleSafety,
+        policy: PeerPolicy,
+        signer: Option<Signer>,
+    ) -> Harness {
         let vehicles = (1..=n as u8)
-            .map(|id| Vehicle::new(vehicle_config(id, engage)))
+            .map(|id| Vehicle::with_safety(vehicle_config(id, engage), safety))
             .collect();
-        let daemon = Daemon::new(core, vehicles, PeerPolicy::default(), None).unwrap();
+        let daemon = Daemon::new(core, vehicles, policy, signer).unwrap();
         let sims = (1..=n as u8).map(|id| sim(personality, id)).collect();
         Harness {
             now: Duration::ZERO,
@@ -152,6 +174,11 @@ impl Harness {
             from_daemon: Vec::new(),
             daemon_ticks: true,
         }
+    }
+
+    /// Wall-clock time the harness gives the daemon at `now`.
+    pub fn unix(&self) -> Duration {
+        Duration::from_secs(1_800_000_000) + self.now
     }
 
     /// Advance time by `d`.
@@ -216,7 +243,7 @@ impl Harness {
         // The daemon.
         if self.daemon_ticks && now >= self.next_tick {
             self.next_tick = now + TICK;
-            let unix = Duration::from_secs(1_800_000_000) + now;
+            let unix = self.unix();
             self.daemon.handle_tick(now, unix);
         }
         for i in 0..self.sims.len() {
