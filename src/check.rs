@@ -222,3 +222,39 @@ pub fn fence_warnings(config: &Config) -> Vec<String> {
     }
     out
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    const BASE: &str = "[formation]\nr_star = 20\ndr_in = 2\ndr_out = 2\ndr_avoid = 3\nr_spacing = \"auto\"\nv_max = 5\n";
+
+    fn config(extra: &str) -> Config {
+        Config::parse(&format!("{BASE}{extra}"), Path::new("t.toml")).unwrap()
+    }
+
+    #[test]
+    fn a_band_leaving_the_fence_is_a_warning() {
+        let inside = config(
+            "[centre]\nposition = { n = 0, e = 0, alt = 30 }\n[fence]\nkind = \"cylinder\"\nradius = 23\n",
+        );
+        assert!(fence_warnings(&inside).is_empty());
+        assert!(!describe(&inside).contains("warning:"));
+        let crossing = config(
+            "[centre]\nposition = { n = 0, e = 0, alt = 30 }\n[fence]\nkind = \"cylinder\"\nradius = 14\n",
+        );
+        let w = fence_warnings(&crossing);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("reaches 8.00 m beyond the fence"), "{w:?}");
+        assert!(describe(&crossing).contains("warning: the band around the centre"));
+        // Waypoints: only the one near the wall warns.
+        let wp = config(
+            "[centre]\nwaypoints = [{ n = 0, e = 0, alt = 30 }, { n = 60, e = 0, alt = 30 }]\nspeed = 1\n[fence]\nkind = \"polygon\"\npoints = [{ n = -30, e = -30 }, { n = 70, e = -30 }, { n = 70, e = 30 }, { n = -30, e = 30 }]\n",
+        );
+        let w = fence_warnings(&wp);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("waypoint 1"), "{w:?}");
+    }
+}

@@ -1296,7 +1296,11 @@ impl Validator {
                     | FenceError::SelfIntersecting(..)
                     | FenceError::Geo { .. } => (points_key.to_string(), "(corners)".into()),
                 };
-                self.bad(&key, value, e.to_string());
+                let reason = match &e {
+                    FenceError::BadMargin { reason, .. } => reason.to_string(),
+                    other => other.to_string(),
+                };
+                self.bad(&key, value, reason);
                 None
             }
         }
@@ -1937,5 +1941,157 @@ agents = 30
         assert_eq!(days_from_civil(1970, 1, 1), 0);
         assert_eq!(days_from_civil(2000, 3, 1), 11_017);
         assert_eq!(days_from_civil(2015, 1, 1), 16_436);
+    }
+
+    const FLIGHT: &str = r#"
+[daemon]
+engage = "auto"
+
+[[vehicle]]
+sysid = 1
+connection = "udpout:127.0.0.1:14580"
+local_port = 14540
+offset = { n = 0, e = 0, alt = 0 }
+"#;
+
+    #[test]
+    fn safety_block_defaults_ranges_and_breach_actions() {
+        let c = parse(&format!(
+            "{FLIGHT}\n[safety]\nbattery_min = 30\nmin_alt = 3\n"
+        ))
+        .unwrap();
+        let s = c.safety.unwrap();
+        assert_eq!(s.limits.v_max_h, DEFAULT_V_MAX_H);
+        assert_eq!(s.limits.a_max, DEFAULT_A_MAX);
+        assert_eq!(s.limits.min_alt, Some(3.0));
+        assert_eq!(s.battery_min, Some(30));
+        assert_eq!(s.breach_action, BreachAction::Hold);
+        assert_eq!(
+            c.flight.unwrap().vehicles[0].breach_action,
+            BreachAction::Hold
+        );
+        assert!(parse("").unwrap().safety.is_none());
+        let m = message("[safety]\na_max = 0\nv_max_up = -1\nbattery_min = 120\n");
+        assert!(
+            m.contains("test.toml: safety.v_max_up = -1: must be a finite number > 0"),
+            "{m}"
+        );
+        assert!(m.contains("safety.a_max = 0:"), "{m}");
+        assert!(
+            m.contains("safety.battery_min = 120: must be a percentage"),
+            "{m}"
+        );
+        // rtl: refused for the fleet, with the reason; allowed per vehicle.
+        let m = message("[safety]\nbreach_action = \"rtl\"\n");
+        assert!(
+            m.contains("safety.breach_action = \"rtl\": rtl is allowed per vehicle only"),
+            "{m}"
+        );
+        let m = message("[safety]\nbreach_action = \"stop\"\n");
+        assert!(
+            m.contains("safety.breach_action = \"stop\": must be"),
+            "{m}"
+        );
+        let c = parse(&format!(
+            "{}\nbreach_action = \"rtl\"\n[safety]\nbreach_action = \"land\"\n",
+            FLIGHT.trim_end()
+        ))
+        .unwrap();
+        assert_eq!(
+            c.flight.unwrap().vehicles[0].breach_action,
+            BreachAction::Rtl
+        );
+        let c = parse(&format!("{FLIGHT}\n[safety]\nbreach_action = \"land\"\n")).unwrap();
+        assert_eq!(
+            c.flight.unwrap().vehicles[0].breach_action,
+            BreachAction::Land
+        );
+        let m = message(&format!("{}\nbreach_action = \"RTL\"\n", FLIGHT.trim_end()));
+        assert!(
+            m.contains("vehicle[0].breach_action = \"RTL\": must be"),
+            "{m}"
+        );
+    }
+
+    #[test]
+    fn fence_block_shapes_and_errors_name_keys() {
+        let c = parse(
+            "[fence]\nkind = \"polygon\"\npoints = [{n = -100, e = -100}, {n = 100, e = -100}, {n = 100, e = 100}]\nfloor_alt = -90\nceiling_alt = 120\n",
+        )
+        .unwrap();
+        let f = c.fence.unwrap();
+        assert_eq!(f.polygon().unwrap().len(), 3);
+        assert_eq!(f.margins().soft, DEFAULT_SOFT_MARGIN);
+        assert_eq!(f.margins().hard, DEFAULT_HARD_MARGIN);
+        assert_eq!(f.margins().return_speed, DEFAULT_RETURN_SPEED);
+        assert_eq!(f.floor_alt(), -90.0);
+        let c =
+            parse("[fence]\nkind = \"cylinder\"\ncentre = {n = 5, e = 6}\nradius = 200\n").unwrap();
+        let f = c.fence.unwrap();
+        assert!(f.contains(&Vec3::new(5.0, 206.0 - 1.0, -1000.0)));
+        assert!(!f.contains(&Vec3::new(5.0, 207.0, 0.0)));
+        for (extra, want) in [
+            ("kind = \"box\"", "fence.kind = \"box\": must be"),
+            ("kind = \"cylinder\"", "fence.radius = (missing)"),
+            ("kind = \"cylinder\"\nradius = -3", "fence.radius = -3: cylinder radius -3 m: must be > 0"),
+            ("kind = \"polygon\"", "fence.points = (missing)"),
+            (
+                "kind = \"polygon\"\npoints = [{n = 0, e = 0}, {n = 1, e = 0}]",
+                "fence.points = (corners): a polygon fence needs at least 3",
+            ),
+            (
+                "kind = \"polygon\"\npoints_geo = [{lat = 47.0, lon = 8.0}, {lat = 47.001, lon = 8.0}, {lat = 47.0, lon = 8.001}]",
+                "fence.points_geo = (given): latitude/longitude corners need a [fleet_origin]",
+            ),
+            (
+                "kind = \"cylinder\"\nradius = 300\nsoft_margin = 6",
+                "fence.hard_margin = 5: must be a finite number >= soft_margin",
+            ),
+            (
+                "kind = \"cylinder\"\nradius = 300\nfloor_alt = 10\nceiling_alt = 5",
+                "fence.ceiling_alt = 5: ceiling_alt 5 m must be above floor_alt 10 m",
+            ),
+        ] {
+            let m = message(&format!("[fence]\n{extra}\n"));
+            assert!(m.contains(want), "{extra}: {m}");
+        }
+        // Geographic corners are projected around the fleet origin.
+        let c = parse(
+            "[fleet_origin]\nlat = 47.0\nlon = 8.0\nalt = 400\n[fence]\nkind = \"polygon\"\npoints_geo = [{lat = 46.999, lon = 7.999}, {lat = 47.001, lon = 7.999}, {lat = 47.001, lon = 8.001}, {lat = 46.999, lon = 8.001}]\n",
+        )
+        .unwrap();
+        let f = c.fence.unwrap();
+        assert!(f.contains(&Vec3::new(100.0, 70.0, -10.0)));
+        assert!(!f.contains(&Vec3::new(120.0, 0.0, -10.0)));
+    }
+
+    #[test]
+    fn a_band_below_the_fence_floor_is_refused() {
+        // r_out 85 below a centre at alt 80: lowest point alt -5.
+        let fence = "[fence]\nkind = \"cylinder\"\nradius = 500\nfloor_alt = 0\n";
+        let m = message(&format!(
+            "[centre]\nposition = {{ n = 0, e = 0, alt = 80 }}\n{fence}"
+        ));
+        assert!(
+            m.contains("centre.position = alt 80: the band's lowest point is at alt -5.00 m"),
+            "{m}"
+        );
+        assert!(parse(&format!(
+            "[centre]\nposition = {{ n = 0, e = 0, alt = 86 }}\n{fence}"
+        ))
+        .is_ok());
+        // lambda = 2 halves the downward semi-axis.
+        let m = message(&format!(
+            "[centre]\nwaypoints = [{{ n = 0, e = 0, alt = 50 }}, {{ n = 10, e = 0, alt = 40 }}]\nspeed = 1\n{fence}"
+        ))
+        .replace('\n', " ");
+        assert!(m.contains("centre.waypoints[0] = alt 50"), "{m}");
+        assert!(m.contains("centre.waypoints[1] = alt 40"), "{m}");
+        let text = BASE.replace("v_max = 2", "v_max = 2\nlambda = 2");
+        let ok = Config::parse(
+            &format!("{text}[centre]\nposition = {{ n = 0, e = 0, alt = 43 }}\n{fence}"),
+            Path::new("t.toml"),
+        );
+        assert!(ok.is_ok(), "{ok:?}");
     }
 }
