@@ -11,6 +11,15 @@ fn alt(p: &crate::field::Vec3) -> f64 {
     0.0 - p.z
 }
 
+/// A fence floor or ceiling for people: `alt 10 m`, or `none`.
+fn alt_limit(a: f64) -> String {
+    if a.is_finite() {
+        format!("alt {a} m")
+    } else {
+        "none".into()
+    }
+}
+
 /// The team size a configuration flies or simulates, if it says.
 pub fn team_size(config: &Config) -> Option<usize> {
     config.simulate.as_ref().map(|s| match &s.initial {
@@ -148,9 +157,9 @@ pub fn describe(config: &Config) -> String {
         };
         let _ = writeln!(
             out,
-            "fence: {shape}, floor alt {} m, ceiling alt {} m, soft margin {} m, hard margin {} m, return speed {} m/s",
-            fence.floor_alt(),
-            fence.ceiling_alt(),
+            "fence: {shape}, floor {}, ceiling {}, soft margin {} m, hard margin {} m, return speed {} m/s",
+            alt_limit(fence.floor_alt()),
+            alt_limit(fence.ceiling_alt()),
             m.soft,
             m.hard,
             m.return_speed
