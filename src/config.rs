@@ -439,6 +439,8 @@ struct RawVehicle {
     local_port: Option<i64>,
     offset: Option<Position>,
     breach_action: Option<String>,
+    key_file: Option<PathBuf>,
+    link_id: Option<i64>,
 }
 
 #[derive(Debug, Clone, Default, Deserialize)]
@@ -570,6 +572,11 @@ pub struct VehicleEntry {
     /// What the daemon commands when this vehicle is beyond the fence's
     /// hard margin (`[[vehicle]] breach_action`, else `safety.breach_action`).
     pub breach_action: BreachAction,
+    /// MAVLink 2 signing key file for this autopilot link: outgoing frames
+    /// are signed, incoming ones must be signed with it.
+    pub key_file: Option<PathBuf>,
+    /// Our signing link id on this link.
+    pub link_id: u8,
 }
 
 /// The `[safety]` block (SPEC 7).
@@ -1478,12 +1485,25 @@ impl Validator {
                 }),
             };
             if let Some(connection) = connection {
+                let link_id = rv.link_id.unwrap_or(0);
+                if !(0..=255).contains(&link_id) {
+                    self.bad(&format!("{key}.link_id"), link_id, "must be 0..255");
+                }
+                if rv.link_id.is_some() && rv.key_file.is_none() {
+                    self.bad(
+                        &format!("{key}.link_id"),
+                        link_id,
+                        "applies only with key_file",
+                    );
+                }
                 vehicles.push(VehicleEntry {
                     name: rv.name.clone().unwrap_or_else(|| format!("v{}", rv.sysid)),
                     sysid: rv.sysid.clamp(1, 255) as u8,
                     connection,
                     offset,
                     breach_action,
+                    key_file: rv.key_file.clone(),
+                    link_id: link_id.clamp(0, 255) as u8,
                 });
             }
         }

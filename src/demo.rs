@@ -188,6 +188,8 @@ pub fn demo_config(
                 local_port: send_base + i as u16,
             },
             offset: None,
+            key_file: None,
+            link_id: 0,
             breach_action: crate::safety::BreachAction::default(),
         })
         .collect();

@@ -136,6 +136,8 @@ struct Link {
     tx: Tx,
     seq: u8,
     tlog: Option<crate::tlog::TlogWriter>,
+    /// MAVLink 2 signing of this autopilot link, when keyed.
+    signing: Option<mavlink::SigningData>,
 }
 
 fn unix_micros() -> u64 {
@@ -198,8 +200,15 @@ pub fn decode_datagram(bytes: &[u8], mut sink: impl FnMut(MavHeader, MavMessage)
 }
 
 /// [`decode_datagram`], also giving each frame's raw bytes (for the tlog).
-pub fn decode_datagram_raw(
+pub fn decode_datagram_raw(bytes: &[u8], sink: impl FnMut(MavHeader, MavMessage, &[u8])) -> u64 {
+    decode_datagram_signed(bytes, None, sink)
+}
+
+/// [`decode_datagram_raw`] on a signed link: with `signing`, frames that are
+/// unsigned or badly signed are dropped (and counted as bad).
+pub fn decode_datagram_signed(
     bytes: &[u8],
+    signing: Option<&mavlink::SigningData>,
     mut sink: impl FnMut(MavHeader, MavMessage, &[u8]),
 ) -> u64 {
     use mavlink::{MAVLinkMessageRaw, Message as _};
@@ -209,7 +218,11 @@ pub fn decode_datagram_raw(
     // A datagram holds at most a few dozen frames; the bound keeps a
     // hostile one from costing more.
     for _ in 0..256 {
-        match reader.read_any_raw_message::<MavMessage>() {
+        let next = match signing {
+            Some(sd) => reader.read_any_raw_message_signed::<MavMessage>(Some(sd)),
+            None => reader.read_any_raw_message::<MavMessage>(),
+        };
+        match next {
             Ok(raw) => {
                 let header = MavHeader {
                     system_id: raw.system_id(),
@@ -490,10 +503,21 @@ pub async fn run(
             }
             None => None,
         };
+        let signing = match &v.key_file {
+            Some(path) => {
+                let key = peerwire::load_key(path)?;
+                info!("{}: MAVLink 2 signing on (link id {}); unsigned frames from the autopilot are dropped", v.name, v.link_id);
+                Some(mavlink::SigningData::from_config(
+                    mavlink::SigningConfig::new(key, v.link_id, true, false),
+                ))
+            }
+            None => None,
+        };
         links.push(Link {
             tx: tx_kind,
             seq: 0,
             tlog,
+            signing,
         });
     }
     let mut peer_sock: Option<(Arc<UdpSocket>, Vec<SocketAddr>)> = None;
@@ -692,14 +716,18 @@ pub async fn run(
                             }
                         }
                         let mut msgs = Vec::new();
-                        let tlog = links.get_mut(idx).and_then(|l| l.tlog.as_mut());
                         let stamp = unix_micros();
-                        let bad = match tlog {
-                            Some(t) => decode_datagram_raw(&bytes, |h, m, raw| {
-                                let _ = t.write_frame(stamp, raw);
-                                msgs.push((h, m));
-                            }),
-                            None => decode_datagram(&bytes, |h, m| msgs.push((h, m))),
+                        let bad = match links.get_mut(idx) {
+                            Some(l) => {
+                                let Link { tlog, signing, .. } = l;
+                                decode_datagram_signed(&bytes, signing.as_ref(), |h, m, raw| {
+                                    if let Some(t) = tlog.as_mut() {
+                                        let _ = t.write_frame(stamp, raw);
+                                    }
+                                    msgs.push((h, m));
+                                })
+                            }
+                            None => 0,
                         };
                         report.bad_frames += bad;
                         for (h, m) in msgs {
@@ -775,7 +803,7 @@ fn flush(daemon: &mut Daemon, links: &mut [Link], buf: &mut Vec<u8>) {
             h.sequence = link.seq;
             link.seq = link.seq.wrapping_add(1);
             buf.clear();
-            if mavlink::write_v2_msg(buf, h, &m).is_err() {
+            if mavlink::write_v2_msg_signed(buf, h, &m, link.signing.as_ref()).is_err() {
                 continue;
             }
             if let Some(t) = link.tlog.as_mut() {
