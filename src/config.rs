@@ -1507,6 +1507,30 @@ impl Validator {
                 });
             }
         }
+        // The team this daemon flies itself must fit the band (peers can
+        // only add to it; their number is known at run time).
+        if let Some(f) = formation {
+            let n = raw.vehicle.len();
+            let cap = f.capacity();
+            if n > 0 && n as f64 >= cap * (1.0 - 1e-9) {
+                self.bad(
+                    "vehicle",
+                    format!("({n} vehicles)"),
+                    format!("a team of {n} is at or over the band's capacity N_max = {cap:.1}"),
+                );
+            }
+            if n > 0 && f.r_spacing == Spacing::Auto {
+                let raw_spacing = f.shape.auto_spacing(n);
+                let floor = Shape::auto_spacing_floor(f.dr_avoid);
+                if raw_spacing < floor {
+                    self.bad(
+                        "formation.r_spacing",
+                        "\"auto\"",
+                        format!("for the {n} vehicles configured it gives {raw_spacing:.2}, below its floor 1.5 dr_avoid = {floor:.2}"),
+                    );
+                }
+            }
+        }
         let peers = raw.peers.as_ref().map(|p| {
             let listen_s = p
                 .listen
@@ -1981,6 +2005,27 @@ agents = 30
         let e = message("[centre]\nspeed = 2\n");
         assert!(
             e.contains("centre.speed = (set): only applies with centre.waypoints"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_flight_team_at_capacity_is_refused() {
+        // r_star 10, dr_avoid 5: N_max = 4 * 100 / 6.25 = 64.
+        let mut text = String::from(
+            "[formation]\nr_star = 10\ndr_in = 1\ndr_out = 1\ndr_avoid = 5\nr_spacing = 20\nv_max = 2\n",
+        );
+        for id in 1..=64 {
+            text += &format!(
+                "[[vehicle]]\nsysid = {id}\nconnection = \"udpout:127.0.0.1:{}\"\noffset = {{ n = 0, e = 0, alt = 0 }}\n",
+                20000 + id
+            );
+        }
+        let e = Config::parse(&text, Path::new("t"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a team of 64 is at or over the band's capacity N_max = 64.0"),
             "{e}"
         );
     }
