@@ -3,16 +3,16 @@
 //! way a telemetry radio would carry it), handshakes and engages.
 #![allow(clippy::unwrap_used)]
 
+mod link_common;
+
 use std::io::{Read, Write};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use formationd::config::Config;
 use formationd::daemon::Daemon;
 use formationd::link::{self, decode_datagram, RunOptions, Watch};
-use formationd_sitl::{MavMessage, Personality, SimVehicle, VehicleConfig};
+use formationd_sitl::{MavMessage, Personality};
 
 struct UntilEngaged(Option<Duration>);
 
@@ -53,17 +53,7 @@ fn a_serial_link_handshakes_and_engages() {
         }
     });
     let autopilot = std::thread::spawn(move || {
-        let reference = formationd_sitl::GeoPoint {
-            lat_deg: 47.397742,
-            lon_deg: 8.545594,
-            alt_m: 488.0,
-        };
-        let mut sim = SimVehicle::new(VehicleConfig::new(
-            Personality::Px4,
-            1,
-            reference,
-            (0.0, 0.0),
-        ));
+        let mut sim = link_common::sim_vehicle(Personality::Px4);
         let start = Instant::now();
         let mut pending: Vec<u8> = Vec::new();
         let mut setpoints = 0u64;
@@ -104,19 +94,8 @@ fn a_serial_link_handshakes_and_engages() {
         }
         (setpoints, sim.armed())
     });
-    let text = format!(
-        "[formation]\nr_star = 20\ndr_in = 2\ndr_out = 2\ndr_avoid = 3\nr_spacing = \"auto\"\ngain = 8\nv_max = 5\n\
-         [centre]\nposition = {{ n = 0, e = 0, alt = 30 }}\n\
-         [daemon]\nengage = \"auto\"\nstatus_interval = 1000\n\
-         [[vehicle]]\nsysid = 1\nconnection = \"serial:{}:57600\"\noffset = {{ n = 0, e = 0, alt = 0 }}\n",
-        slave_path.display()
-    );
-    let config = Config::parse(&text, Path::new("serial.toml")).unwrap();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let config = link_common::one_vehicle(&format!("serial:{}:57600", slave_path.display()), "");
+    let rt = link_common::runtime();
     let mut watch = UntilEngaged(None);
     let report = rt
         .block_on(link::run(

@@ -4,18 +4,18 @@
 //! counted, so an autopilot that does not sign is never handshaken.
 #![allow(clippy::unwrap_used)]
 
+mod link_common;
+
 use std::net::UdpSocket;
 use std::os::unix::fs::PermissionsExt;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use formationd::config::Config;
 use formationd::daemon::Daemon;
 use formationd::link::{self, RunOptions, Watch};
 use formationd::vehicle::LinkPhase;
-use formationd_sitl::{MavMessage, Personality, SimVehicle, VehicleConfig};
+use formationd_sitl::{MavMessage, Personality};
 use mavlink::{MavlinkReader, SigningConfig, SigningData};
 
 const KEY: [u8; 32] = [7u8; 32];
@@ -47,17 +47,7 @@ fn autopilot(
             .unwrap();
         let verify = SigningData::from_config(SigningConfig::new(KEY, 0, false, false));
         let ours = SigningData::from_config(SigningConfig::new(KEY, 1, true, false));
-        let reference = formationd_sitl::GeoPoint {
-            lat_deg: 47.397742,
-            lon_deg: 8.545594,
-            alt_m: 488.0,
-        };
-        let mut sim = SimVehicle::new(VehicleConfig::new(
-            Personality::Px4,
-            1,
-            reference,
-            (0.0, 0.0),
-        ));
+        let mut sim = link_common::sim_vehicle(Personality::Px4);
         let start = Instant::now();
         let (mut good, mut bad) = (0u64, 0u64);
         let mut peer = None;
@@ -104,20 +94,16 @@ fn fly(sign: bool, deadline: Duration) -> (Until, (u64, u64), u64) {
     let port = sock.local_addr().unwrap().port();
     let stop = Arc::new(AtomicBool::new(false));
     let ap = autopilot(sock, sign, stop.clone());
-    let text = format!(
-        "[formation]\nr_star = 20\ndr_in = 2\ndr_out = 2\ndr_avoid = 3\nr_spacing = \"auto\"\ngain = 8\nv_max = 5\n\
-         [centre]\nposition = {{ n = 0, e = 0, alt = 30 }}\n\
-         [daemon]\nengage = \"auto\"\nstatus_interval = 1000\n\
-         [[vehicle]]\nsysid = 1\nconnection = \"udpout:127.0.0.1:{port}\"\noffset = {{ n = 0, e = 0, alt = 0 }}\n\
-         key_file = \"{}\"\nlink_id = 3\n",
-        key_file.display()
+    let config = link_common::one_vehicle(
+        &format!("udpout:127.0.0.1:{port}"),
+        &format!(
+            "key_file = \"{}\"
+link_id = 3
+",
+            key_file.display()
+        ),
     );
-    let config = Config::parse(&text, Path::new("signed.toml")).unwrap();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = link_common::runtime();
     let mut watch = Until {
         deadline,
         engaged: false,

@@ -3,17 +3,17 @@
 //! way ArduPilot SITL serves port 5760), handshakes, engages and flies.
 #![allow(clippy::unwrap_used)]
 
+mod link_common;
+
 use std::io::Write as _;
 use std::net::TcpListener;
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use formationd::config::Config;
 use formationd::daemon::Daemon;
 use formationd::link::{self, RunOptions, Watch};
-use formationd_sitl::{MavMessage, Personality, SimVehicle, VehicleConfig};
+use formationd_sitl::{MavMessage, Personality};
 use mavlink::MavlinkReader;
 
 struct UntilEngaged {
@@ -47,17 +47,7 @@ fn a_tcpout_link_handshakes_engages_and_flies() {
             .unwrap();
         let mut out = stream.try_clone().unwrap();
         let mut reader = MavlinkReader::new(stream);
-        let reference = formationd_sitl::GeoPoint {
-            lat_deg: 47.397742,
-            lon_deg: 8.545594,
-            alt_m: 488.0,
-        };
-        let mut sim = SimVehicle::new(VehicleConfig::new(
-            Personality::ArduPilot,
-            1,
-            reference,
-            (0.0, 0.0),
-        ));
+        let mut sim = link_common::sim_vehicle(Personality::ArduPilot);
         let start = Instant::now();
         let mut setpoints = 0u64;
         let mut buf = Vec::new();
@@ -89,18 +79,8 @@ fn a_tcpout_link_handshakes_engages_and_flies() {
         }
         (setpoints, sim.armed(), sim.local_position())
     });
-    let text = format!(
-        "[formation]\nr_star = 20\ndr_in = 2\ndr_out = 2\ndr_avoid = 3\nr_spacing = \"auto\"\ngain = 8\nv_max = 5\n\
-         [centre]\nposition = {{ n = 0, e = 0, alt = 30 }}\n\
-         [daemon]\nengage = \"auto\"\nstatus_interval = 1000\n\
-         [[vehicle]]\nsysid = 1\nconnection = \"tcpout:127.0.0.1:{port}\"\noffset = {{ n = 0, e = 0, alt = 0 }}\n"
-    );
-    let config = Config::parse(&text, Path::new("tcp.toml")).unwrap();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let config = link_common::one_vehicle(&format!("tcpout:127.0.0.1:{port}"), "");
+    let rt = link_common::runtime();
     let mut watch = UntilEngaged {
         deadline: Duration::from_secs(25),
         engaged_at: None,
