@@ -384,13 +384,55 @@ async fn bind(what: String, addr: SocketAddr) -> Result<UdpSocket, LinkError> {
         })
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
+/// A histogram of milliseconds with fixed memory, for percentiles over a
+/// flight of any length: 10 µs bins up to 500 ms, one bin above.
+#[derive(Debug, Clone)]
+pub struct MsHistogram {
+    bins: Vec<u32>,
+    count: u64,
+}
+
+/// Bin width of [`MsHistogram`], ms.
+const HIST_BIN_MS: f64 = 0.01;
+/// Bins of [`MsHistogram`] (the last one holds everything beyond 500 ms).
+const HIST_BINS: usize = 50_001;
+
+impl Default for MsHistogram {
+    fn default() -> Self {
+        MsHistogram {
+            bins: vec![0; HIST_BINS],
+            count: 0,
+        }
     }
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    let k = ((v.len() - 1) as f64 * q).round() as usize;
-    v[k.min(v.len() - 1)]
+}
+
+impl MsHistogram {
+    /// Count one value, ms (negative and non-finite values count as 0).
+    pub fn record(&mut self, ms: f64) {
+        let k = if ms.is_finite() && ms > 0.0 {
+            ((ms / HIST_BIN_MS) as usize).min(HIST_BINS - 1)
+        } else {
+            0
+        };
+        self.bins[k] = self.bins[k].saturating_add(1);
+        self.count += 1;
+    }
+
+    /// The q-quantile (0..1), ms, to the bin's upper edge; 0 when empty.
+    pub fn percentile(&self, q: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let target = ((self.count as f64 * q.clamp(0.0, 1.0)).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (k, n) in self.bins.iter().enumerate() {
+            seen += *n as u64;
+            if seen >= target {
+                return (k + 1) as f64 * HIST_BIN_MS;
+            }
+        }
+        HIST_BINS as f64 * HIST_BIN_MS
+    }
 }
 
 /// A hook a caller (the demo, tests) can use to watch and stop a run.
@@ -581,11 +623,11 @@ pub async fn run(
     timer.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let status_every = Duration::from_secs_f64(flight.daemon.status_interval);
     let mut last_status = start;
-    let mut lateness: Vec<f64> = Vec::new();
-    let mut latencies: Vec<f64> = Vec::new();
+    let mut lateness = MsHistogram::default();
+    let mut latencies = MsHistogram::default();
     let mut last_pos_at: Vec<Option<Instant>> = vec![None; links.len()];
     let mut last_setpoints: Vec<u64> = vec![0; links.len()];
-    let mut tick_durations: Vec<f64> = Vec::new();
+    let mut tick_durations = MsHistogram::default();
     let mut report = RunReport {
         vehicles: links.len(),
         ..RunReport::default()
@@ -615,7 +657,7 @@ pub async fn run(
                 let since = tick_start.saturating_duration_since(start).as_secs_f64();
                 let p = period.as_secs_f64();
                 let late = since - (since / p).floor() * p;
-                lateness.push(late * 1e3);
+                lateness.record(late * 1e3);
                 if late > LATE_TICK_FRACTION * p {
                     report.late_ticks += 1;
                 }
@@ -645,11 +687,11 @@ pub async fn run(
                 report.ticks += 1;
                 flush(&mut daemon, &mut links, &mut buf);
                 let sent = Instant::now();
-                tick_durations.push(sent.saturating_duration_since(tick_start).as_secs_f64() * 1e3);
+                tick_durations.record(sent.saturating_duration_since(tick_start).as_secs_f64() * 1e3);
                 for (i, at) in last_pos_at.iter_mut().enumerate() {
                     if let Some(a) = at.take() {
                         if daemon.vehicles()[i].engaged() {
-                            latencies.push(sent.saturating_duration_since(a).as_secs_f64() * 1e3);
+                            latencies.record(sent.saturating_duration_since(a).as_secs_f64() * 1e3);
                         }
                     }
                 }
@@ -766,18 +808,12 @@ pub async fn run(
     let span = (report.seconds - since).max(1e-3);
     let sent = total_setpoints(&daemon).saturating_sub(setpoints_at_start);
     report.setpoint_rate = sent as f64 / span / links.len().max(1) as f64;
-    report.lateness_ms = (
-        percentile(&mut lateness, 0.5),
-        percentile(&mut lateness, 0.99),
-    );
+    report.lateness_ms = (lateness.percentile(0.5), lateness.percentile(0.99));
     report.tick_ms = (
-        percentile(&mut tick_durations, 0.5),
-        percentile(&mut tick_durations, 0.99),
+        tick_durations.percentile(0.5),
+        tick_durations.percentile(0.99),
     );
-    report.pos_to_setpoint_ms = (
-        percentile(&mut latencies, 0.5),
-        percentile(&mut latencies, 0.99),
-    );
+    report.pos_to_setpoint_ms = (latencies.percentile(0.5), latencies.percentile(0.99));
     let f = &config.formation;
     let (c, _) = daemon.centre(end, unix_now());
     report.in_band = daemon
@@ -1100,4 +1136,33 @@ pub async fn ctl(socket: &std::path::Path, line: &str) -> std::io::Result<String
     let mut out = String::new();
     s.read_to_string(&mut out).await?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::MsHistogram;
+
+    #[test]
+    fn histogram_percentiles_are_bin_accurate_and_bounded() {
+        let mut h = MsHistogram::default();
+        assert_eq!(h.percentile(0.5), 0.0);
+        for k in 1..=1000 {
+            h.record(k as f64 * 0.1); // 0.1 .. 100 ms
+        }
+        assert!(
+            (h.percentile(0.5) - 50.0).abs() <= 0.011,
+            "{}",
+            h.percentile(0.5)
+        );
+        assert!(
+            (h.percentile(0.99) - 99.0).abs() <= 0.011,
+            "{}",
+            h.percentile(0.99)
+        );
+        h.record(f64::NAN);
+        h.record(-3.0);
+        h.record(1e9);
+        assert_eq!(h.count, 1003);
+        assert!(h.percentile(1.0) > 500.0);
+    }
 }
