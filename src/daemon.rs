@@ -27,6 +27,9 @@ use crate::peerwire::{self, PeerPolicy, ReplayGuard, Signer, WireStats};
 use crate::safety::{close_pairs, Fence, Limits, SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX};
 use crate::vehicle::{Operator, Vehicle, VehicleStatus};
 
+/// A followed target unheard this long stops moving the centre.
+pub const FOLLOW_TIMEOUT: Duration = Duration::from_secs(2);
+
 /// Everything the core needs, validated.
 #[derive(Debug, Clone)]
 pub struct CoreConfig {
@@ -246,9 +249,15 @@ impl Daemon {
         let Ok(point) = GeoPoint::from_mavlink(g.lat, g.lon, g.alt) else {
             return;
         };
+        // A target without a fix reports 0/0; anything that far from the
+        // fleet origin is not a target to fly to.
+        if g.lat == 0 && g.lon == 0 {
+            return;
+        }
         let pos = Projection::Px4.project(&self.cfg.fleet_origin, &point);
         let vel = Vec3::new(g.vx as f64, g.vy as f64, g.vz as f64) / 100.0;
-        if pos.iter().chain(vel.iter()).all(|x| x.is_finite()) {
+        let near = pos.x.hypot(pos.y) <= crate::frame::MAX_ORIGIN_DISTANCE_M;
+        if near && pos.iter().chain(vel.iter()).all(|x| x.is_finite()) {
             self.follow = Some((now, pos, vel));
         }
     }
@@ -322,6 +331,10 @@ impl Daemon {
                 path.sample(elapsed)
             }
             CentreMotion::Follow { offset, .. } => match self.follow {
+                // A silent target: the centre stays where it was last seen.
+                Some((t, p, _)) if now.saturating_sub(t) > FOLLOW_TIMEOUT => {
+                    (p + offset, Vec3::zeros())
+                }
                 Some((_, p, v)) => (p + offset, v),
                 None => (*offset, Vec3::zeros()),
             },

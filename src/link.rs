@@ -473,10 +473,15 @@ pub async fn run(
     let vehicles: Vec<Vehicle> = vehicle_configs(flight, opts.dry_run)
         .into_iter()
         .zip(vehicle_safety(config, flight))
-        .map(|(c, s)| {
+        .map(|(mut c, s)| {
             if let Some(w) = s.breach_action.warning() {
                 warn!(vehicle = %c.name, "{w}");
             }
+            // The take-off climb never exceeds the climb cap.
+            let up_cap = config
+                .safety
+                .map_or(config.formation.v_max, |x| x.limits.v_max_up);
+            c.climb_speed = c.climb_speed.min(up_cap);
             Vehicle::with_safety(c, s)
         })
         .collect();
@@ -752,11 +757,7 @@ pub async fn run(
                 let now = start.elapsed();
                 match msg {
                     Inbound::Vehicle { idx, from, bytes, at } => {
-                        if let (Some(Link { tx: Tx::Udp { remote, learn, .. }, .. }), Some(from)) = (links.get_mut(idx), from) {
-                            if remote.is_none() || *learn {
-                                *remote = Some(from);
-                            }
-                        }
+
                         let mut msgs = Vec::new();
                         let stamp = unix_micros();
                         let bad = match links.get_mut(idx) {
@@ -772,6 +773,14 @@ pub async fn run(
                             None => 0,
                         };
                         report.bad_frames += bad;
+                        // Reply only to where the configured system speaks
+                        // from: a stray datagram must not redirect setpoints.
+                        let sysid = flight.vehicles[idx].sysid as u32;
+                        if let (Some(Link { tx: Tx::Udp { remote, learn, .. }, .. }), Some(from)) = (links.get_mut(idx), from) {
+                            if (remote.is_none() || *learn) && msgs.iter().any(|(h, _)| h.system_id == sysid) {
+                                *remote = Some(from);
+                            }
+                        }
                         for (h, m) in msgs {
                             if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
                                 last_pos_at[idx] = Some(at);
@@ -1106,13 +1115,18 @@ fn start_control_socket(
     tokio::spawn(async move {
         loop {
             let Ok((stream, _)) = listener.accept().await else {
+                // Out of descriptors and the like: wait, never spin.
+                tokio::time::sleep(Duration::from_millis(100)).await;
                 continue;
             };
             let tx = tx.clone();
             tokio::spawn(async move {
+                use tokio::io::AsyncReadExt as _;
                 let (r, mut w) = stream.into_split();
-                let mut lines = BufReader::new(r).lines();
-                if let Ok(Some(line)) = lines.next_line().await {
+                // One short line, soon: a silent or endless client is dropped.
+                let mut lines = BufReader::new(r.take(4096)).lines();
+                let line = tokio::time::timeout(Duration::from_secs(5), lines.next_line()).await;
+                if let Ok(Ok(Some(line))) = line {
                     let (reply, rx) = oneshot::channel();
                     if tx.send(CtlRequest { line, reply }).await.is_ok() {
                         if let Ok(answer) = rx.await {

@@ -43,6 +43,9 @@ pub const MAX_COMMAND_ATTEMPTS: u32 = 5;
 pub const REQUEST_REPEAT: Duration = Duration::from_secs(1);
 /// Climb speed of the PX4 take-off by velocity setpoints, m/s.
 pub const DEFAULT_CLIMB_SPEED: f64 = 1.5;
+/// A climb of this much (metres) after `MAV_CMD_NAV_TAKEOFF` counts as its
+/// acceptance, whatever became of the ack.
+pub const TAKEOFF_CLIMB_SEEN: f64 = 0.5;
 /// A take-off is complete within this fraction of `takeoff_alt` (SPEC 3.2).
 pub const TAKEOFF_DONE_FRACTION: f64 = 0.9;
 /// `MAV_CMD_REQUEST_MESSAGE` (512), by number: some dialect versions name it differently.
@@ -937,9 +940,33 @@ impl Vehicle {
         } else if !armed && self.armed {
             self.armed_down = None;
         }
+        let disarmed = self.armed && !armed;
         self.armed = armed;
+        if disarmed && matches!(self.phase, Phase::Auto(_) | Phase::Field) {
+            // Disarmed under us (a pilot, a pre-flight check, a crash
+            // detector): the sequence must not go on as if it were flying.
+            warn!(vehicle = %self.cfg.name, "released: disarmed without the daemon asking; no mode commands until an operator resume");
+            self.phase = Phase::Released;
+            self.pending = None;
+        }
         let previous = self.mode.replace(mode);
         if previous == Some(mode) {
+            return;
+        }
+        if previous.is_some()
+            && matches!(self.phase, Phase::Auto(_))
+            && self.asked_mode != Some(mode)
+        {
+            // A mode nobody here asked for, in the middle of the engage
+            // sequence: the pilot (or the autopilot) has the vehicle.
+            warn!(
+                vehicle = %self.cfg.name,
+                "released: switched to {} during the engage sequence without the daemon asking; no mode commands until an operator resume",
+                mode.describe(ap)
+            );
+            self.phase = Phase::Released;
+            self.pending = None;
+            self.asked_mode = None;
             return;
         }
         info!(vehicle = %self.cfg.name, "mode {}", mode.describe(ap));
@@ -956,7 +983,7 @@ impl Vehicle {
         }
         if left_offboard {
             let asked = self.asked_mode.take();
-            let expected = asked.is_some_and(|m| m == mode || m != FlightMode::Offboard);
+            let expected = asked == Some(mode);
             if !expected && matches!(self.phase, Phase::Field | Phase::Auto(AutoStep::Climb(_))) {
                 warn!(
                     vehicle = %self.cfg.name,
@@ -1018,6 +1045,9 @@ impl Vehicle {
     }
 
     fn step_done(&mut self, now: Duration, purpose: Purpose) {
+        if self.shutting_down && !matches!(purpose, Purpose::SetMode(FlightMode::Hold)) {
+            return;
+        }
         match (purpose, self.phase.clone()) {
             (Purpose::Arm, Phase::Auto(AutoStep::Arm)) => {
                 // Where it stood when armed: heartbeats may come only after
@@ -1153,8 +1183,19 @@ impl Vehicle {
     /// for [`Vehicle::shutdown_settled`]).
     pub fn begin_shutdown(&mut self, now: Duration) -> bool {
         self.shutting_down = true;
-        let flying = matches!(self.phase, Phase::Field | Phase::Auto(AutoStep::Climb(_)))
-            && self.mode == Some(FlightMode::Offboard)
+        // An engage sequence that has not reached the climb stops here: no
+        // arming or take-off after the daemon was told to go.
+        if let Phase::Auto(step) = self.phase {
+            if !matches!(step, AutoStep::Climb(_)) {
+                info!(vehicle = %self.cfg.name, "shutdown: the engage sequence stops");
+                self.pending = None;
+                self.phase = Phase::Failed("stopped by shutdown".into());
+            }
+        }
+        let flying = matches!(
+            self.phase,
+            Phase::Field | Phase::Holding | Phase::Auto(AutoStep::Climb(_))
+        ) && self.mode == Some(FlightMode::Offboard)
             && self.link == LinkPhase::Up;
         if flying {
             info!(vehicle = %self.cfg.name, "shutdown: commanding hold");
@@ -1215,7 +1256,9 @@ impl Vehicle {
         } else {
             self.counters.stale_ticks += 1;
             let since = *self.stale_since.get_or_insert(now);
-            if now.saturating_sub(since) >= self.cfg.hold_after && self.engaged() {
+            let climbing = matches!(self.phase, Phase::Auto(AutoStep::Climb(_)))
+                && self.mode == Some(FlightMode::Offboard);
+            if now.saturating_sub(since) >= self.cfg.hold_after && (self.engaged() || climbing) {
                 warn!(vehicle = %self.cfg.name, "own position stale for {:.1} s: commanding hold", now.saturating_sub(since).as_secs_f64());
                 self.command_mode(now, FlightMode::Hold, Phase::Holding);
             }
@@ -1243,9 +1286,12 @@ impl Vehicle {
                 _ => None,
             },
             Phase::Auto(_) => Some(zero),
-            Phase::Idle | Phase::Field | Phase::Released | Phase::Holding => {
+            Phase::Idle | Phase::Field | Phase::Released => {
                 Some(if fresh { field.unwrap_or(zero) } else { zero })
             }
+            // Held: zero until the hold mode takes over (and for a resume:
+            // PX4 takes OFFBOARD from a zero stream too).
+            Phase::Holding => Some(zero),
         };
         if let Some(v) = v {
             let v = if fresh { v } else { zero };
@@ -1295,6 +1341,18 @@ impl Vehicle {
                     }
                     self.last_health = Some(problems.clone());
                 }
+                if self.armed {
+                    // Already armed (a restarted daemon, a pilot): never
+                    // arm, switch or take off a vehicle that may be flying.
+                    if self.mode == Some(FlightMode::Offboard) {
+                        info!(vehicle = %self.cfg.name, "already armed and under offboard control: flying the field");
+                        self.phase = Phase::Field;
+                    } else {
+                        warn!(vehicle = %self.cfg.name, "already armed in another mode: not engaging it (released); an operator resume hands it to the daemon");
+                        self.phase = Phase::Released;
+                    }
+                    return;
+                }
                 if fresh && self.frame_ready() && problems.is_empty() {
                     match self.autopilot {
                         Some(Autopilot::Px4) => self.start_step(now, AutoStep::Prestream(now)),
@@ -1319,7 +1377,18 @@ impl Vehicle {
                     }
                 }
             }
-            AutoStep::Arm | AutoStep::SetOffboard | AutoStep::Takeoff => {}
+            AutoStep::Takeoff => {
+                // The take-off's ack may be lost, and a resent one refused
+                // once airborne: climbing is the answer that counts.
+                if let (Some(base), Some((_, p, _))) = (self.armed_down, self.local) {
+                    if base - p.z > TAKEOFF_CLIMB_SEEN {
+                        info!(vehicle = %self.cfg.name, "climbing: the take-off was accepted");
+                        self.pending = None;
+                        self.start_step(now, AutoStep::Climb(base - self.cfg.takeoff_alt));
+                    }
+                }
+            }
+            AutoStep::Arm | AutoStep::SetOffboard => {}
         }
     }
 

@@ -284,3 +284,95 @@ fn autopilot_offboard_loss_failsafe_is_a_release_too() {
     assert!(h.daemon.vehicles()[0].released());
     assert_ne!(h.daemon.vehicles()[0].mode(), Some(FlightMode::Offboard));
 }
+
+#[test]
+fn shutdown_during_the_engage_sequence_stops_it_before_arming() {
+    let mut h = Harness::new(1, Personality::Px4, Engage::Auto);
+    h.keep_log = true;
+    h.daemon.start_auto(Duration::ZERO);
+    // In the 1.5 s pre-stream, before the arm command.
+    assert!(h.run_until(secs(10), |h| matches!(
+        h.daemon.vehicles()[0].phase(),
+        Phase::Auto(formationd::vehicle::AutoStep::Prestream(_))
+    )));
+    let now = h.now;
+    h.daemon.begin_shutdown(now);
+    h.run_for(secs(10));
+    assert!(!h.sims[0].armed(), "armed after the shutdown began");
+    assert!(!h.from_daemon.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)));
+    assert!(matches!(h.daemon.vehicles()[0].phase(), Phase::Failed(_)));
+}
+
+#[test]
+fn a_vehicle_already_armed_is_not_taken_over_by_auto_engage() {
+    let mut h = Harness::new(1, Personality::Px4, Engage::Auto);
+    h.keep_log = true;
+    // Armed by its pilot before the daemon starts its sequence.
+    h.run_for(secs(1));
+    pilot_command(
+        &mut h,
+        0,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    h.run_for(secs(3));
+    assert!(h.daemon.vehicles()[0].armed());
+    h.daemon.start_auto(h.now);
+    h.run_for(secs(10));
+    assert!(
+        h.daemon.vehicles()[0].released(),
+        "{:?}",
+        h.daemon.vehicles()[0].phase()
+    );
+    assert!(!h.from_daemon.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if matches!(c.command, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM | MavCmd::MAV_CMD_DO_SET_MODE))));
+}
+
+#[test]
+fn a_pilot_switching_modes_mid_sequence_releases_the_vehicle() {
+    let mut h = Harness::new(1, Personality::ArduPilot, Engage::Auto);
+    h.keep_log = true;
+    // Arm acks never arrive, so the sequence waits at the arm step.
+    h.filter = Box::new(|_, to_daemon, m| {
+        !(to_daemon
+            && matches!(m, MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM))
+    });
+    h.daemon.start_auto(Duration::ZERO);
+    assert!(h.run_until(secs(20), |h| matches!(
+        h.daemon.vehicles()[0].phase(),
+        Phase::Auto(formationd::vehicle::AutoStep::Arm)
+    )));
+    // The pilot takes it: LOITER.
+    pilot_command(
+        &mut h,
+        0,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert!(h.run_until(secs(5), |h| h.daemon.vehicles()[0].released()));
+    let mark = h.from_daemon.len();
+    h.run_for(secs(10));
+    assert!(!h.from_daemon[mark..].iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c) if matches!(c.command, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM | MavCmd::MAV_CMD_DO_SET_MODE | MavCmd::MAV_CMD_NAV_TAKEOFF))));
+}
+
+#[test]
+fn a_held_vehicle_gets_zero_velocity_not_the_field() {
+    let mut h = Harness::new(2, Personality::Px4, Engage::Auto);
+    h.keep_log = true;
+    h.daemon.start_auto(Duration::ZERO);
+    assert!(h.run_until(secs(40), |h| h.all_engaged()));
+    let now = h.now;
+    h.daemon
+        .operator(now, Some(0), formationd::vehicle::Operator::Hold);
+    let mark = h.from_daemon.len();
+    h.run_for(secs(3));
+    let sps: Vec<_> = h.from_daemon[mark..]
+        .iter()
+        .filter_map(|(i, _, m)| match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) if *i == 0 => Some((sp.vx, sp.vy, sp.vz)),
+            _ => None,
+        })
+        .collect();
+    assert!(!sps.is_empty());
+    assert!(sps.iter().all(|v| *v == (0.0, 0.0, 0.0)), "{sps:?}");
+    assert_eq!(h.daemon.vehicles()[0].mode(), Some(FlightMode::Hold));
+}
