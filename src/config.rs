@@ -515,6 +515,8 @@ struct RawConfig {
     fence: Option<RawFence>,
 }
 
+/// Upper bound of the flying part's times, heights and speeds.
+pub const MAX_FLIGHT_VALUE: f64 = 1e6;
 /// Default control rate, Hz (SPEC 3: PX4 needs more than 2 Hz).
 pub const DEFAULT_RATE_HZ: f64 = 20.0;
 /// Default take-off height, metres above where the vehicle was armed.
@@ -1120,9 +1122,13 @@ impl Validator {
         })
     }
 
+    /// A positive time (s), height (m) or speed (m/s) of the flying part,
+    /// bounded so that it converts to a `Duration` and means something.
     fn seconds(&mut self, key: &str, v: Option<f64>, default: f64) -> f64 {
         let x = v.unwrap_or(default);
-        self.positive(key, x);
+        if self.positive(key, x) && x > MAX_FLIGHT_VALUE {
+            self.bad(key, x, format!("must be at most {MAX_FLIGHT_VALUE}"));
+        }
         x
     }
 
@@ -2026,6 +2032,19 @@ agents = 30
             .to_string();
         assert!(
             e.contains("a team of 64 is at or over the band's capacity N_max = 64.0"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn absurd_flight_times_are_refused_not_a_panic() {
+        let e = parse("[daemon]\nlink_timeout = 1e30\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(
+                "daemon.link_timeout = 1000000000000000000000000000000: must be at most 1000000"
+            ),
             "{e}"
         );
     }
