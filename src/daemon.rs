@@ -24,7 +24,7 @@ use crate::field::{agent_command_with, Dispersion, FieldParams, NeighbourGrid, O
 use crate::frame::{GeoPoint, Projection};
 use crate::peers::{PeerParams, PeerTable};
 use crate::peerwire::{self, PeerPolicy, ReplayGuard, Signer, WireStats};
-use crate::safety::{close_pairs, Fence, Limits, SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX};
+use crate::safety::{pair_summary, Fence, Limits, SafetyFilter, DEFAULT_A_MAX, DEFAULT_DT_MAX};
 use crate::vehicle::{Operator, Vehicle, VehicleStatus};
 
 /// A followed target unheard this long stops moving the centre.
@@ -416,7 +416,7 @@ impl Daemon {
         let (c, c_dot) = self.centre(now, now_unix);
 
         // Separation monitor and the formed test over the team.
-        let pairs = close_pairs(&team, f.dr_avoid);
+        let (pairs, min_pair) = pair_summary(&team, f.dr_avoid);
         for p in &pairs {
             warn!(
                 "separation: systems {} and {} are {:.2} m apart (dr_avoid {} m)",
@@ -424,13 +424,6 @@ impl Daemon {
             );
         }
         let close = pairs.len() as u64;
-        let mut min_pair: Option<f64> = None;
-        for (k, (_, a)) in team.iter().enumerate() {
-            for (_, b) in &team[k + 1..] {
-                let d = (a - b).norm();
-                min_pair = Some(min_pair.map_or(d, |m: f64| m.min(d)));
-            }
-        }
         // Every own vehicle that is up and not released must be engaged: one
         // whose link is lost is an obstacle, a released one flies on as a
         // team member under its pilot.

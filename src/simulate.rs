@@ -211,21 +211,12 @@ fn random_start(rng: &mut SplitMix64, centre: Vec3, half_width: f64) -> Vec3 {
     centre + Vec3::new(x, y, z)
 }
 
-/// The smallest pair distance and whether any pair is closer than `limit`
-/// (count of such pairs). Naive O(N^2): a metric, not the control path.
+/// The smallest pair distance and how many pairs are closer than `limit`
+/// (the separation monitor's one pass; naive O(N^2): a metric, not the
+/// control path).
 fn pair_stats(agents: &[(u32, Vec3)], limit: f64) -> (Option<f64>, u64) {
-    let mut min: Option<f64> = None;
-    let mut close = 0;
-    for (i, (_, p)) in agents.iter().enumerate() {
-        for (_, q) in &agents[i + 1..] {
-            let d = (p - q).norm();
-            if d < limit {
-                close += 1;
-            }
-            min = Some(min.map_or(d, |m: f64| m.min(d)));
-        }
-    }
-    (min, close)
+    let (close, min) = crate::safety::pair_summary(agents, limit);
+    (min, close.len() as u64)
 }
 
 /// Run the configuration's `[simulate]` block. Rows go to `log` when

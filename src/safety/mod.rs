@@ -104,6 +104,12 @@ pub struct ClosePair {
 /// `a < b`, whatever the input order. Entries with a non-finite position
 /// are skipped, and so are pairs of one id given twice.
 pub fn close_pairs(agents: &[(u32, Vec3)], dr_avoid: f64) -> Vec<ClosePair> {
+    pair_summary(agents, dr_avoid).0
+}
+
+/// [`close_pairs`] and, from the same pass over every pair, the smallest
+/// pair distance (metres; `None` with fewer than two usable agents).
+pub fn pair_summary(agents: &[(u32, Vec3)], dr_avoid: f64) -> (Vec<ClosePair>, Option<f64>) {
     let mut sorted: Vec<(u32, Vec3)> = agents
         .iter()
         .filter(|(_, p)| p.iter().all(|x| x.is_finite()))
@@ -111,12 +117,14 @@ pub fn close_pairs(agents: &[(u32, Vec3)], dr_avoid: f64) -> Vec<ClosePair> {
         .collect();
     sorted.sort_by_key(|(id, _)| *id);
     let mut out = Vec::new();
+    let mut min: Option<f64> = None;
     for (k, (ia, pa)) in sorted.iter().enumerate() {
         for (ib, pb) in &sorted[k + 1..] {
             if ia == ib {
                 continue;
             }
             let distance = (pa - pb).norm();
+            min = Some(min.map_or(distance, |m: f64| m.min(distance)));
             if distance < dr_avoid {
                 out.push(ClosePair {
                     a: *ia,
@@ -132,7 +140,7 @@ pub fn close_pairs(agents: &[(u32, Vec3)], dr_avoid: f64) -> Vec<ClosePair> {
             .cmp(&(y.a, y.b))
             .then(x.distance.total_cmp(&y.distance))
     });
-    out
+    (out, min)
 }
 
 #[cfg(test)]
@@ -158,6 +166,10 @@ mod tests {
         assert_eq!(close_pairs(&rev, 2.0), got);
         // Exactly at dr_avoid is not closer than it.
         assert!(close_pairs(&[(1, Vec3::zeros()), (2, Vec3::new(2.0, 0.0, 0.0))], 2.0).is_empty());
+        // The same pass gives the smallest distance over every usable pair.
+        let (_, min) = pair_summary(&agents, 2.0);
+        assert_eq!(min, Some(1.0));
+        assert_eq!(pair_summary(&agents[..1], 2.0).1, None);
     }
 
     #[test]
